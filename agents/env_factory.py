@@ -1,0 +1,126 @@
+"""One environment factory for training and evaluation, and its JSON config.
+
+``make_env(EnvConfig(...), seed)`` builds, from the inside out::
+
+    gym.make("CollabUR10e-v0", scenario=...)     # 500 Hz physics, TimeLimit from registration
+    -> filters.TankCBFSafetyFilter(**filter_config)   # if use_filter: filters every 500 Hz step
+    -> agents.ActionRepeat(repeat=action_repeat)      # the policy's rate (50 Hz for repeat 10)
+    -> stable_baselines3 Monitor                      # if monitor: episode return/length for SB3
+
+The config is saved as JSON next to a trained model (``config.json``), so evaluation rebuilds the
+same environment: ``make_env(EnvConfig.from_dict(json.load(...)["env"]))``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+
+from agents.wrappers import ActionRepeat
+
+__all__ = ["ENV_ID", "EnvConfig", "load_run_config", "make_env", "save_run_config"]
+
+ENV_ID = "CollabUR10e-v0"
+
+
+@dataclass
+class EnvConfig:
+    """Everything needed to rebuild an environment.
+
+    Args:
+        scenario: the env's ``scenario=`` keyword (``"default"``, ``"paper_obstacle"``, ...).
+        use_filter: wrap the env in ``filters.TankCBFSafetyFilter``.
+        filter_config: keyword arguments of the filter wrapper (JSON-serialisable).
+        action_repeat: inner 500 Hz steps per policy step (10: the policy at 50 Hz).
+        env_kwargs: more keyword arguments of ``gym.make`` (e.g. ``max_episode_steps``).
+        intervention_tol: correction norm above which a step counts as an intervention [rad/s].
+    """
+
+    scenario: str = "default"
+    use_filter: bool = True
+    filter_config: dict[str, Any] = field(default_factory=dict)
+    action_repeat: int = 10
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    intervention_tol: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.scenario, str) or not self.scenario:
+            raise ValueError(f"scenario must be a non-empty string, got {self.scenario!r}")
+        if not isinstance(self.action_repeat, int) or self.action_repeat < 1:
+            raise ValueError(f"action_repeat must be an integer >= 1, got {self.action_repeat!r}")
+        for name in ("filter_config", "env_kwargs"):
+            if not isinstance(getattr(self, name), dict):
+                raise ValueError(f"{name} must be a dict, got {getattr(self, name)!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> EnvConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown EnvConfig keys {sorted(unknown)}")
+        return cls(**d)
+
+    def replace(self, **changes: Any) -> EnvConfig:
+        return dataclasses.replace(self, **changes)
+
+
+def make_env(config: EnvConfig | None = None, seed: int | None = None, monitor: bool = True,
+             monitor_file: str | None = None) -> gym.Env:
+    """Build a ready environment from ``config`` (see the module docstring for the stack).
+
+    Args:
+        config: the environment's config (default: ``EnvConfig()``).
+        seed: if given, the env is reset once with it and its action space seeded, so the
+            environment's random stream (scenario randomisation) starts from ``seed``.
+        monitor: add SB3's ``Monitor`` (needed by SB3 for episode statistics).
+        monitor_file: where ``Monitor`` writes its CSV (None: nowhere).
+    """
+    import envs  # noqa: F401  (registers CollabUR10e-v0)
+
+    config = config if config is not None else EnvConfig()
+    env = gym.make(ENV_ID, scenario=config.scenario, **config.env_kwargs)
+    if config.use_filter:
+        from filters import TankCBFSafetyFilter
+
+        env = TankCBFSafetyFilter(env, **config.filter_config)
+    env = ActionRepeat(env, repeat=config.action_repeat,
+                       intervention_tol=config.intervention_tol)
+    if monitor:
+        from stable_baselines3.common.monitor import Monitor
+
+        env = Monitor(env, filename=monitor_file)
+    if seed is not None:
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+    return env
+
+
+def save_run_config(path: str | Path, config: dict[str, Any]) -> Path:
+    """Write a run's config (``{"env": EnvConfig.to_dict(), ...}``) as JSON."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(config, indent=2, sort_keys=True, default=str) + "\n")
+    return path
+
+
+def load_run_config(path: str | Path) -> dict[str, Any]:
+    """Read a run's config; ``path`` is the JSON file or the run directory holding config.json."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "config.json"
+    elif path.suffix == ".zip":
+        path = path.with_name("config.json")
+    if not path.exists():
+        raise FileNotFoundError(f"no run config at {path}")
+    config = json.loads(path.read_text())
+    if "env" not in config:
+        raise ValueError(f"{path} has no 'env' section")
+    return config

@@ -1,0 +1,259 @@
+"""Evaluate any policy (scripted or SB3) for success, return and safety.
+
+The policy only needs ``predict(obs, deterministic=...) -> (action, state)``. The environment is
+one built by ``agents.make_env`` (an ``ActionRepeat`` outermost, so each step's ``info`` is the
+aggregate over the inner 500 Hz steps). Episode ``i`` is reset with ``seed + i``.
+
+Per-episode figures (``EPISODE_FIELDS``):
+
+==========================  ====================================================================
+``return``                  sum of rewards
+``length``                  policy steps; ``inner_steps`` the 500 Hz filter/physics steps
+``success``                 ``is_success`` of the last step (SB3's convention)
+``violation_steps``         inner steps with ``cost > 0``; ``violation`` whether there was any
+``min_obstacle_distance``   smallest obstacle distance over the inner steps [m]
+``tank_energy_min/mean``    min and mean over the inner steps of the tank energy [J] (NaN without
+                            the filter)
+``intervention_rate``       inner steps the filter changed the command / inner steps
+``mean_correction_norm``    mean over the inner steps of ``||q_dot_safe - q_dot_ref||`` [rad/s]
+``qp_failures``             inner steps whose QP failed (the filter fell back to zero velocity)
+``action_clipped``          inner steps whose action was clipped to the box
+==========================  ====================================================================
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.policies import Policy
+
+__all__ = [
+    "EPISODE_FIELDS",
+    "evaluate",
+    "format_table",
+    "plot_run",
+    "run_episode",
+    "summarize",
+    "write_csv",
+]
+
+EPISODE_FIELDS = (
+    "episode", "seed", "return", "length", "inner_steps", "success", "violation_steps",
+    "violation", "min_obstacle_distance", "tank_energy_min", "tank_energy_mean",
+    "intervention_rate", "mean_correction_norm", "qp_failures", "action_clipped",
+)
+
+
+def run_episode(env, policy, seed: int, deterministic: bool = True,
+                max_steps: int | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Run one episode; return its figures and its trace (per policy step, worst values).
+
+    The trace has ``t`` [s] (end of each policy step), ``obstacle_distance`` [m] and
+    ``tank_energy`` [J] (the minima over each step's inner steps).
+    """
+    if isinstance(policy, Policy):
+        policy.reset(seed)
+    obs, info = env.reset(seed=seed)
+    ret = 0.0
+    length = inner = cost_steps = interventions = qp_failures = 0
+    correction = tank_sum = 0.0
+    tank_min = dist_min = math.inf
+    success = False
+    clipped = 0
+    trace: dict[str, list[float]] = {"t": [], "obstacle_distance": [], "tank_energy": []}
+    dt = float(getattr(env.unwrapped, "dt", 0.002))
+    done = False
+    while not done:
+        action, _ = policy.predict(obs, deterministic=deterministic)
+        obs, reward, terminated, truncated, info = env.step(action)
+        done = terminated or truncated or (max_steps is not None and length + 1 >= max_steps)
+        n = int(info.get("n_inner_steps", 1))
+        ret += float(reward)
+        length += 1
+        inner += n
+        cost_steps += int(info.get("n_cost_steps", float(info.get("cost", 0.0)) > 0))
+        interventions += int(info.get("n_interventions", 0))
+        qp_failures += int(info.get("n_qp_failures", 0))
+        correction += float(info.get("correction_norm_sum", 0.0))
+        d = float(info.get("obstacle_distance", math.nan))
+        dist_min = min(dist_min, d)
+        tank = float(info.get("tank_energy", math.nan))
+        tank_min = min(tank_min, tank)
+        tank_sum += float(info.get("tank_energy_mean", math.nan)) * n
+        clipped = int(info.get("n_action_clipped", clipped))
+        success = bool(info.get("is_success", False))
+        trace["t"].append(inner * dt)
+        trace["obstacle_distance"].append(d)
+        trace["tank_energy"].append(tank)
+    record = {
+        "seed": seed,
+        "return": ret,
+        "length": length,
+        "inner_steps": inner,
+        "success": success,
+        "violation_steps": cost_steps,
+        "violation": cost_steps > 0,
+        "min_obstacle_distance": dist_min if math.isfinite(dist_min) else math.nan,
+        "tank_energy_min": tank_min if math.isfinite(tank_min) else math.nan,
+        "tank_energy_mean": tank_sum / inner if inner else math.nan,
+        "intervention_rate": interventions / inner if inner else 0.0,
+        "mean_correction_norm": correction / inner if inner else 0.0,
+        "qp_failures": qp_failures,
+        "action_clipped": clipped,
+    }
+    return record, {k: np.asarray(v) for k, v in trace.items()}
+
+
+def evaluate(policy, env, n_episodes: int, seed: int = 0, deterministic: bool = True,
+             max_steps: int | None = None) -> tuple[list[dict[str, Any]], list[dict]]:
+    """Run ``n_episodes`` seeded episodes (``seed + i``); return the records and the traces."""
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be >= 1, got {n_episodes!r}")
+    records, traces = [], []
+    for i in range(n_episodes):
+        rec, tr = run_episode(env, policy, seed + i, deterministic, max_steps)
+        rec["episode"] = i
+        records.append(rec)
+        traces.append(tr)
+    return records, traces
+
+
+def _nan_to_none(x: float) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Aggregate episode records: rates, means, totals and worst values."""
+    if not records:
+        raise ValueError("no episode records to summarize")
+
+    def col(key: str) -> np.ndarray:
+        return np.asarray([r[key] for r in records], dtype=np.float64)
+
+    inner = col("inner_steps")
+    tank_min = col("tank_energy_min")
+    has_tank = bool(np.any(np.isfinite(tank_min)))
+    out = {
+        "episodes": len(records),
+        "success_rate": float(np.mean(col("success"))),
+        "return_mean": float(np.mean(col("return"))),
+        "return_std": float(np.std(col("return"))),
+        "length_mean": float(np.mean(col("length"))),
+        "inner_steps_total": int(inner.sum()),
+        "violation_steps_total": int(col("violation_steps").sum()),
+        "violation_steps_mean": float(np.mean(col("violation_steps"))),
+        "episodes_with_violation": int(col("violation").sum()),
+        "violation_episode_rate": float(np.mean(col("violation"))),
+        "min_obstacle_distance": _nan_to_none(float(np.nanmin(col("min_obstacle_distance")))),
+        "min_obstacle_distance_mean": _nan_to_none(
+            float(np.nanmean(col("min_obstacle_distance")))),
+        "tank_energy_min": _nan_to_none(float(np.nanmin(tank_min))) if has_tank else None,
+        "tank_energy_mean": _nan_to_none(
+            float(np.sum(col("tank_energy_mean") * inner) / inner.sum())) if has_tank else None,
+        "intervention_rate": float(np.sum(col("intervention_rate") * inner) / inner.sum()),
+        "mean_correction_norm": float(np.sum(col("mean_correction_norm") * inner) / inner.sum()),
+        "qp_failures_total": int(col("qp_failures").sum()),
+    }
+    return out
+
+
+_TABLE_ROWS = (
+    ("success_rate", "success rate", "{:.2f}"),
+    ("return_mean", "return (mean)", "{:.2f}"),
+    ("length_mean", "episode length [policy steps]", "{:.1f}"),
+    ("violation_steps_total", "violation steps (500 Hz, total)", "{:d}"),
+    ("episodes_with_violation", "episodes with a violation", "{:d}"),
+    ("min_obstacle_distance", "min obstacle distance [m]", "{:.3f}"),
+    ("min_obstacle_distance_mean", "min obstacle distance, ep. mean [m]", "{:.3f}"),
+    ("tank_energy_min", "tank energy min [J]", "{:.3f}"),
+    ("tank_energy_mean", "tank energy mean [J]", "{:.3f}"),
+    ("intervention_rate", "intervention rate", "{:.3f}"),
+    ("mean_correction_norm", "mean correction norm [rad/s]", "{:.4f}"),
+    ("qp_failures_total", "QP failures", "{:d}"),
+)
+
+
+def format_table(summaries: dict[str, dict[str, Any]]) -> str:
+    """A plain-text table: one row per figure, one column per run label."""
+    labels = list(summaries)
+    width = max(len(r[1]) for r in _TABLE_ROWS)
+    colw = max([12, *(len(lbl) for lbl in labels)])
+    lines = [" " * width + "  " + "  ".join(f"{lbl:>{colw}}" for lbl in labels)]
+    for key, name, fmt in _TABLE_ROWS:
+        cells = []
+        for lbl in labels:
+            v = summaries[lbl].get(key)
+            cells.append(f"{'-' if v is None else fmt.format(v):>{colw}}")
+        lines.append(f"{name:<{width}}  " + "  ".join(cells))
+    return "\n".join(lines)
+
+
+def write_csv(path: str | Path, records: Sequence[dict[str, Any]]) -> Path:
+    """Write episode records as CSV: extra keys (e.g. the run label ``run``) first, then
+    ``EPISODE_FIELDS``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    extra = [k for k in dict.fromkeys(k for r in records for k in r) if k not in EPISODE_FIELDS]
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=[*extra, *EPISODE_FIELDS])
+        w.writeheader()
+        for r in records:
+            w.writerow({k: r.get(k) for k in [*extra, *EPISODE_FIELDS]})
+    return path
+
+
+def plot_run(path: str | Path, records: Sequence[dict[str, Any]], traces: Sequence[dict],
+             title: str, safety_distance: float = 0.25, tank_floor: float = 0.1) -> Path:
+    """One figure per run: traces of obstacle distance and tank energy over time (every episode),
+    and the distributions of the per-episode minima."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(2, 2, figsize=(11, 7))
+    for tr in traces:
+        ax[0, 0].plot(tr["t"], tr["obstacle_distance"], lw=0.8, alpha=0.6)
+        ax[0, 1].plot(tr["t"], tr["tank_energy"], lw=0.8, alpha=0.6)
+    ax[0, 0].axhline(safety_distance, color="r", ls="--", label=f"D_min = {safety_distance} m")
+    ax[0, 0].set(xlabel="time [s]", ylabel="obstacle distance [m]",
+                 title="obstacle distance (worst per policy step)")
+    ax[0, 0].legend(loc="upper right")
+    has_tank = any(np.any(np.isfinite(tr["tank_energy"])) for tr in traces)
+    if has_tank:
+        ax[0, 1].axhline(tank_floor, color="r", ls="--", label=f"floor eps = {tank_floor} J")
+        ax[0, 1].legend(loc="upper right")
+    else:
+        ax[0, 1].text(0.5, 0.5, "no tank (filter off)", ha="center", va="center",
+                      transform=ax[0, 1].transAxes)
+    ax[0, 1].set(xlabel="time [s]", ylabel="tank energy [J]",
+                 title="tank energy (min per policy step)")
+    dmin = np.asarray([r["min_obstacle_distance"] for r in records], dtype=float)
+    ax[1, 0].hist(dmin[np.isfinite(dmin)], bins=20, color="tab:blue", edgecolor="k")
+    ax[1, 0].axvline(safety_distance, color="r", ls="--", label="D_min")
+    ax[1, 0].set(xlabel="min obstacle distance in the episode [m]", ylabel="episodes",
+                 title="per-episode min obstacle distance")
+    ax[1, 0].legend()
+    tmin = np.asarray([r["tank_energy_min"] for r in records], dtype=float)
+    if np.any(np.isfinite(tmin)):
+        ax[1, 1].hist(tmin[np.isfinite(tmin)], bins=20, color="tab:green", edgecolor="k")
+        ax[1, 1].axvline(tank_floor, color="r", ls="--", label="eps")
+        ax[1, 1].legend()
+    ax[1, 1].set(xlabel="min tank energy in the episode [J]", ylabel="episodes",
+                 title="per-episode min tank energy")
+    n_viol = sum(int(r["violation"]) for r in records)
+    fig.suptitle(f"{title}: {len(records)} episodes, success "
+                 f"{np.mean([r['success'] for r in records]):.0%}, "
+                 f"{n_viol} with a violation")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,131 @@
+"""Action repeat outside the safety filter, with the safety info aggregated over the inner steps.
+
+The policy acts at a lower rate than the filter: ``ActionRepeat(filtered_env, repeat=10)`` holds
+the policy's nominal command for 10 inner steps, and the filter (inside) runs on every one of them
+at 500 Hz. So the filter's guarantees hold at 500 Hz whatever the policy's rate; the policy sees
+one step of ``repeat * 0.002`` s (50 Hz for ``repeat=10``).
+
+The ``info`` of one outer step aggregates the inner steps, keeping the worst value:
+
+================================  ==========================================================
+key                               over the inner steps
+================================  ==========================================================
+``cost``                          sum (the number of inner steps with a violation, cost 0/1)
+``reward_*`` terms                sum (so they still sum to the returned reward)
+``n_cost_steps``                  count of inner steps with ``cost > 0``
+``tank_energy``                   min [J] (worst); ``tank_energy_last`` the last inner step's;
+                                  ``tank_energy_mean`` the mean
+``obstacle_distance``             min [m] (worst); ``obstacle_distance_last`` the last one's
+``cbf``                           per row, min of h (worst)
+``slack``                         per row, max (worst)
+``violation``                     per row, any
+``human_active``, ``action_clipped``  any
+``n_interventions``               count of inner steps with ``||q_dot_safe - q_dot_ref|| >
+                                  intervention_tol`` (the filter changed the command)
+``correction_norm_sum`` / ``_max``  sum / max of ``||q_dot_safe - q_dot_ref||`` [rad/s]
+``n_qp_failures``                 count of inner steps whose ``qp_status`` is not a success
+``n_inner_steps``                 inner steps actually run (fewer if the episode ended)
+anything else                     the last inner step's value (``is_success``, ``q_dot_safe``,
+                                  ``ee_force``, ``qp_status``, ``termination_reason``, ...)
+================================  ==========================================================
+
+Keys the inner environment does not report (an unfiltered env has no ``tank_energy``) are not
+added, except the counters, which are then 0.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+__all__ = ["ActionRepeat", "qp_failed"]
+
+_SUM_KEYS = ("cost",)
+_MIN_KEYS = ("tank_energy", "obstacle_distance")
+_ANY_KEYS = ("human_active", "action_clipped")
+_QP_OK = {"solved", "optimal", "success", "ok", "passthrough", "pass_through", "pass-through"}
+
+
+def qp_failed(status: Any) -> bool:
+    """Whether a filter's ``qp_status`` reports a failed solve (and so a fallback command)."""
+    if status is None:
+        return False
+    if isinstance(status, bool | np.bool_):
+        return not bool(status)
+    s = str(status).lower()
+    return s not in _QP_OK and not s.startswith(("solved", "optimal"))
+
+
+class ActionRepeat(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Repeat each action ``repeat`` times; aggregate reward (sum) and safety info (worst value).
+
+    Args:
+        env: the (filtered or raw) environment; its action is repeated as is, so the filter sees
+            the same nominal command on every inner step and filters each one.
+        repeat: inner steps per outer step (>= 1).
+        intervention_tol: a correction ``||q_dot_safe - q_dot_ref||`` above this counts as an
+            intervention [rad/s].
+    """
+
+    def __init__(self, env: gym.Env, repeat: int = 10, intervention_tol: float = 1e-3) -> None:
+        if not isinstance(repeat, int | np.integer) or repeat < 1:
+            raise ValueError(f"repeat must be an integer >= 1, got {repeat!r}")
+        if not intervention_tol >= 0:
+            raise ValueError(f"intervention_tol must be >= 0, got {intervention_tol!r}")
+        gym.utils.RecordConstructorArgs.__init__(
+            self, repeat=int(repeat), intervention_tol=float(intervention_tol))
+        gym.Wrapper.__init__(self, env)
+        self.repeat = int(repeat)
+        self.intervention_tol = float(intervention_tol)
+
+    def step(self, action):
+        total_reward = 0.0
+        infos: list[dict[str, Any]] = []
+        terminated = truncated = False
+        obs = None
+        for _ in range(self.repeat):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            total_reward += float(reward)
+            infos.append(info)
+            if terminated or truncated:
+                break
+        return obs, total_reward, terminated, truncated, self.aggregate(infos)
+
+    def aggregate(self, infos: list[dict[str, Any]]) -> dict[str, Any]:
+        """Aggregate the infos of consecutive inner steps into one (see the module docstring)."""
+        out: dict[str, Any] = dict(infos[-1])
+        keys = set().union(*infos)
+        for k in keys:
+            vals = [i[k] for i in infos if k in i]
+            if k in _SUM_KEYS or k.startswith("reward_"):
+                out[k] = float(np.sum(vals))
+            elif k in _MIN_KEYS:
+                out[k] = float(np.min(vals))
+                out[f"{k}_last"] = float(vals[-1])
+                if k == "tank_energy":
+                    out["tank_energy_mean"] = float(np.mean(vals))
+            elif k in _ANY_KEYS:
+                out[k] = bool(np.any(vals))
+            elif k in ("cbf", "slack", "violation") and all(isinstance(v, dict) for v in vals):
+                names = set().union(*vals)
+                if k == "cbf":
+                    out[k] = {n: float(np.min([v[n] for v in vals if n in v])) for n in names}
+                elif k == "slack":
+                    out[k] = {n: float(np.max([v[n] for v in vals if n in v])) for n in names}
+                else:
+                    out[k] = {n: bool(np.any([v[n] for v in vals if n in v])) for n in names}
+        costs = [float(i.get("cost", 0.0)) for i in infos]
+        out["n_cost_steps"] = int(np.sum(np.asarray(costs) > 0.0))
+        corrections = [
+            float(np.linalg.norm(np.asarray(i["q_dot_safe"]) - np.asarray(i["q_dot_ref"])))
+            for i in infos
+            if "q_dot_safe" in i and "q_dot_ref" in i
+        ]
+        out["n_interventions"] = int(np.sum(np.asarray(corrections) > self.intervention_tol))
+        out["correction_norm_sum"] = float(np.sum(corrections)) if corrections else 0.0
+        out["correction_norm_max"] = float(np.max(corrections)) if corrections else 0.0
+        out["n_qp_failures"] = int(sum(qp_failed(i.get("qp_status")) for i in infos))
+        out["n_inner_steps"] = len(infos)
+        return out
