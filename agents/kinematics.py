@@ -52,11 +52,14 @@ class UR10eKinematics:
         base_pos: position of DH frame 0 (site ``base``) in the world [m], (3,).
         base_rot: rotation of DH frame 0 in the world, (3, 3).
         tcp_offset: TCP position in the flange frame (DH frame 6) [m], (3,).
+
+    The defaults are the robot of ``envs``: base at the world origin, unrotated (world = DH
+    frame 0), TCP 0.10 m beyond the flange along its z axis (site ``tcp`` of ``ur10e.xml``).
     """
 
     base_pos: np.ndarray = field(default_factory=lambda: np.zeros(3))
     base_rot: np.ndarray = field(default_factory=lambda: np.eye(3))
-    tcp_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    tcp_offset: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.10]))
 
     def __post_init__(self) -> None:
         for name, shape in (("base_pos", (3,)), ("base_rot", (3, 3)), ("tcp_offset", (3,))):

@@ -213,3 +213,33 @@ def test_action_repeat_validates():
 def test_qp_failed():
     assert not qp_failed("solved") and not qp_failed(None) and not qp_failed(True)
     assert qp_failed("fallback") and qp_failed("failed") and qp_failed(False)
+
+
+# ----------------------------------------------------------------------------- against envs
+def test_kinematics_and_layout_match_the_environment():
+    import envs
+
+    assert envs.OBS_SLICES == OBS_SLICES
+    env = gym.make("CollabUR10e-v0")
+    np.testing.assert_allclose(env.unwrapped.qd_max, QD_MAX)
+    kin = UR10eKinematics.from_model(env.unwrapped.model)
+    default = UR10eKinematics()
+    np.testing.assert_allclose(kin.tcp_offset, default.tcp_offset, atol=1e-12)
+    np.testing.assert_allclose(kin.base_rot, default.base_rot, atol=1e-12)
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        for _ in range(50):
+            obs, *_ = env.step(env.action_space.sample())
+        s = env.unwrapped.robot_state()
+        np.testing.assert_allclose(default.jacobian(obs[OBS_SLICES["q"]]), s.J, atol=1e-9)
+        np.testing.assert_allclose(default.tcp_position(s.q), obs[OBS_SLICES["p"]], atol=1e-9)
+    env.close()
+
+
+def test_goal_p_reaches_the_goal_without_the_filter():
+    from agents import EnvConfig, evaluate, make_env, summarize
+
+    env = make_env(EnvConfig(use_filter=False), monitor=False)
+    records, _ = evaluate(make_policy("goal_p", env=env), env, 3, seed=100)
+    env.close()
+    assert summarize(records)["success_rate"] == 1.0
