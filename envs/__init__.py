@@ -1,0 +1,78 @@
+"""The UR10e collaboration environment (Gymnasium id ``CollabUR10e-v0``, registered on import).
+
+```python
+import gymnasium as gym
+import envs  # registers CollabUR10e-v0
+
+env = gym.make("CollabUR10e-v0", scenario="paper_obstacle")
+obs, info = env.reset(seed=0)
+state = env.unwrapped.robot_state()  # the plain record a safety filter reads
+```
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from envs.collab_ur10e import DEFAULT_XML, OBS_SLICES, POINT_GEOMS, CollabUR10eEnv, RobotState
+from envs.human import (
+    HandWaypoints,
+    IntentPath,
+    InteractionWindow,
+    PushPull,
+    SimulatedHuman,
+    TowardsObstacle,
+    TowardsPoint,
+)
+from envs.kinematics import JOINT_NAMES, Q_MAX, Q_MIN, QD_MAX, TAU_MAX, dh_fk, tcp_fk
+from envs.scenarios import SCENARIOS, Scenario, make_scenario
+from envs.trajectories import Circle, LinearPass, ObstacleTrajectory, Static, Waypoints
+
+__all__ = [
+    "ENV_ID",
+    "register_envs",
+    "CollabUR10eEnv",
+    "RobotState",
+    "OBS_SLICES",
+    "POINT_GEOMS",
+    "DEFAULT_XML",
+    "JOINT_NAMES",
+    "Q_MIN",
+    "Q_MAX",
+    "QD_MAX",
+    "TAU_MAX",
+    "dh_fk",
+    "tcp_fk",
+    "Scenario",
+    "SCENARIOS",
+    "make_scenario",
+    "ObstacleTrajectory",
+    "Static",
+    "LinearPass",
+    "Circle",
+    "Waypoints",
+    "SimulatedHuman",
+    "InteractionWindow",
+    "IntentPath",
+    "TowardsPoint",
+    "TowardsObstacle",
+    "PushPull",
+    "HandWaypoints",
+]
+
+ENV_ID = "CollabUR10e-v0"
+MAX_EPISODE_STEPS = 5000  # 10 s at dt = 0.002 s
+
+
+def register_envs() -> None:
+    """Register ``CollabUR10e-v0`` (idempotent: a second call does nothing)."""
+    if ENV_ID in gym.registry:
+        return
+    gym.register(
+        id=ENV_ID,
+        entry_point="envs.collab_ur10e:CollabUR10eEnv",
+        max_episode_steps=MAX_EPISODE_STEPS,
+    )
+
+
+register_envs()

@@ -1,0 +1,618 @@
+"""The UR10e collaboration environment: a velocity-controlled arm, an operator and an obstacle."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from os import path
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces, utils
+
+from envs.kinematics import JOINT_NAMES, QD_MAX
+from envs.scenarios import Scenario, make_scenario
+
+__all__ = ["CollabUR10eEnv", "RobotState", "OBS_SLICES", "POINT_GEOMS", "DEFAULT_XML"]
+
+DEFAULT_XML = path.join(path.dirname(__file__), "assets", "ur10e.xml")
+
+OBS_SLICES: dict[str, slice] = {
+    "q": slice(0, 6),
+    "qd": slice(6, 12),
+    "p": slice(12, 15),
+    "goal_rel": slice(15, 18),
+    "obstacle_rel": slice(18, 21),
+    "obstacle_vel": slice(21, 24),
+    "wrench": slice(24, 30),
+}
+OBS_DIM = 30
+
+# The capsules the obstacle distance is computed on (rows 1.. of RobotState.points), in order.
+POINT_GEOMS = (
+    "upper_arm_capsule",
+    "forearm_capsule",
+    "wrist_1_capsule",
+    "wrist_2_capsule",
+    "wrist_3_capsule",
+    "tool_capsule",
+)
+
+_DIVERGENCE_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+)
+
+
+@dataclass
+class RobotState:
+    """What a safety filter needs at control step k (docs/ARCHITECTURE.md, "The state record").
+
+    All arrays float64, world frame (= DH frame 0 of the robot), SI units. The arrays are the
+    environment's own buffers, reused (overwritten in place) by the next ``step()`` or ``reset()``:
+    read them, or ``copy()`` the record to keep it.
+
+    Attributes:
+        t: simulation time [s]. dt: control period [s].
+        q: joint positions (6,) [rad]. qd: measured joint velocities (6,) [rad/s].
+        p: TCP position (3,) [m] (site ``tcp``).
+        J: TCP Jacobian (6, 6) [m/rad; rad/rad], rows [linear xyz; angular xyz].
+        points: robot points for the obstacle CBF (k, 3) [m]: row 0 the TCP, then for each capsule
+            of ``POINT_GEOMS`` the point of its segment closest to the obstacle centre.
+        point_jacobians: translational Jacobians of those points, fixed to their link (k, 3, 6).
+        point_radii: radius around each point (k,) [m] (0 for the TCP, the capsule radius else).
+        obstacle_pos: obstacle centre (3,) [m]. obstacle_vel: its exact velocity (3,) [m/s].
+        obstacle_radius: obstacle sphere radius [m]. goal_pos: goal of the TCP (3,) [m].
+        wrench: F/T reading (6,) [N; N m]: the force and torque (about the TCP) the environment
+            (operator, table) exerts on the tool, world frame, the tool's weight removed; NaN on a
+            dropped-out sample. It is the sample of the last physics step (2 ms sensor latency).
+    """
+
+    t: float
+    dt: float
+    q: np.ndarray
+    qd: np.ndarray
+    p: np.ndarray
+    J: np.ndarray
+    points: np.ndarray
+    point_jacobians: np.ndarray
+    point_radii: np.ndarray
+    obstacle_pos: np.ndarray
+    obstacle_vel: np.ndarray
+    obstacle_radius: float
+    goal_pos: np.ndarray
+    wrench: np.ndarray
+
+    def copy(self) -> RobotState:
+        """A record with its own copies of every array."""
+        return replace(self, **{k: v.copy() for k, v in vars(self).items()
+                                if isinstance(v, np.ndarray)})
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (np.cross is slow for one pair)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+class CollabUR10eEnv(gym.Env, utils.EzPickle):
+    r"""A velocity-controlled UR10e sharing its workspace with an operator and a moving obstacle.
+
+    ## Description
+    A UR10e (our MJCF from Universal Robots' DH table, ``envs/assets/ur10e.xml``) on a table, its
+    joints driven by stiff velocity servos with the real torque limits and gravity compensation,
+    as the real controller does. The task: bring the tool centre point (TCP, site ``tcp``, 0.10 m
+    beyond the flange) to a goal, while a spherical obstacle moves through the workspace and a
+    simulated operator, during scheduled windows, grabs the tool with a saturated spring-damper
+    ``F_h = K_h (x_hand - p) - D_h p_dot`` (``||F_h|| <= 150 N``) and pulls it along an intent path.
+    The operator's force is applied to the tool in the simulation (at the TCP) and read back by the
+    F/T sensor between the flange and the tool; pressing the tool on the table shows up there too.
+    The environment knows nothing of safety filters: ``robot_state()`` returns what one needs.
+
+    ## Action Space
+    ``Box(-1, 1, (6,), float32)``: the normalised joint velocity command; the servo set-point is
+    ``action * qd_max`` [rad/s] with ``qd_max`` = (120, 120, 180, 180, 180, 180) deg/s
+    (``env.unwrapped.qd_max``). Actions outside the box are clipped (``info["action_clipped"]``,
+    ``info["n_action_clipped"]``); NaN, inf, a wrong shape or a non-numeric type raise
+    ``ValueError`` and leave the state untouched. Joints in order: ``JOINT_NAMES``.
+
+    ## Observation Space
+    ``Box(-inf, inf, (30,), float64)``, slices in ``envs.OBS_SLICES``:
+
+    | index | observation | unit |
+    |-------|-------------|------|
+    | 0:6   | joint positions q | rad |
+    | 6:12  | joint velocities qd | rad/s |
+    | 12:15 | TCP position p (world) | m |
+    | 15:18 | goal - p | m |
+    | 18:21 | obstacle centre - p | m |
+    | 21:24 | obstacle velocity | m/s |
+    | 24:30 | F/T wrench, world frame [force; torque about TCP], 0 if dropped out | N, N m |
+
+    ## Rewards
+    ``reward = reward_dist + reward_ctrl + reward_success`` (each term in ``info``):
+    ``reward_dist = -dist_weight * ||p - goal||``, ``reward_ctrl = -ctrl_cost_weight * ||a||^2``
+    (a after clipping), ``reward_success = success_bonus`` on a step that ends with the TCP within
+    ``goal_tolerance`` of the goal, else 0. ``info["cost"]`` = 1.0 when the robot is closer to the
+    obstacle centre than ``safety_distance`` (``info["obstacle_distance"]``, the smallest over the
+    robot points of ``||point - obstacle|| - point radius``) or touches the obstacle, else 0.0.
+
+    ## Starting State
+    The scenario's start pose at rest; goal, obstacle and operator schedule from the scenario:
+    ``"default"`` randomised per seed (start pose +-0.05 rad, goal in reach in front of the robot,
+    a static / linear-pass / circular / random-waypoint obstacle kept away from the base, zero to
+    two operator windows); ``"paper_guided"``, ``"paper_obstacle"``, ``"paper_passivity"``: the
+    fixed scenes of Benzi and Secchi's three experiments (geometry in ``envs.scenarios``). The
+    episode's scenario is ``env.unwrapped.scenario``.
+
+    ## Episode End
+    Terminated when the TCP is within ``goal_tolerance`` of the goal (if ``terminate_on_success``;
+    default: the scenario's choice, True for ``"default"``, False for the paper scenes) or when
+    MuJoCo reports a divergence (``info["termination_reason"]`` says which). Truncated by the time
+    limit of the registration: ``max_episode_steps=5000`` (10 s); override through
+    ``gym.make(..., max_episode_steps=N)``.
+
+    ## Info
+    ``reward_dist``, ``reward_ctrl``, ``reward_success``, ``cost``, ``obstacle_distance`` [m],
+    ``distance_to_goal`` [m], ``ee_force`` (6,) [N, N m] (the record's wrench), ``is_success``,
+    ``human_active``, ``human_force`` (3,) [N] (the force actually applied), ``action_clipped``,
+    ``n_action_clipped``, and on an abnormal end ``termination_reason``.
+
+    ## Arguments
+    | argument | default | meaning |
+    |---|---|---|
+    | ``scenario`` | ``"default"`` | a name of ``envs.SCENARIOS`` or a ``Scenario`` |
+    | ``render_mode`` | None | ``"rgb_array"`` (offscreen: ``MUJOCO_GL=osmesa``) or ``"human"`` |
+    | ``width``, ``height``, ``camera`` | 640, 480, ``"overview"`` | rendering |
+    | ``frame_skip`` | 1 | physics steps per env step (model timestep ``0.002 / frame_skip``) |
+    | ``goal_tolerance`` | 0.05 | m |
+    | ``terminate_on_success`` | None | None: the scenario's choice |
+    | ``success_bonus``, ``dist_weight``, ``ctrl_cost_weight`` | 10.0, 1.0, 0.05 | reward |
+    | ``safety_distance`` | None | D_min [m] for ``cost``; None: the scenario's (0.25) |
+    | ``ft_noise_std`` | (0.0, 0.0) | F/T white noise std (force [N], torque [N m]) |
+    | ``ft_bias`` | None | constant F/T bias (6,) [N, N m] |
+    | ``ft_dropout`` | 0.0 | probability that a sample is lost (NaN in the record) |
+    | ``xml_file`` | ``DEFAULT_XML`` | the MJCF |
+
+    Noise and dropout are drawn from a generator seeded from ``np_random`` at each reset.
+
+    ## Timing of a step
+    ``step(a)``: servo set-point ``a * qd_max``; the physics integrates from t to t + dt (the F/T
+    sample is the one of this integration step: forces acting at t); then the obstacle and the hand
+    move to t + dt and the operator's force for t + dt is computed and applied. ``robot_state()``
+    then describes the state the next command acts on.
+
+    ## Version History
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 500}
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "default",
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+        camera: str = "overview",
+        frame_skip: int = 1,
+        goal_tolerance: float = 0.05,
+        terminate_on_success: bool | None = None,
+        success_bonus: float = 10.0,
+        dist_weight: float = 1.0,
+        ctrl_cost_weight: float = 0.05,
+        safety_distance: float | None = None,
+        ft_noise_std: tuple[float, float] = (0.0, 0.0),
+        ft_bias: np.ndarray | None = None,
+        ft_dropout: float = 0.0,
+        xml_file: str = DEFAULT_XML,
+    ):
+        utils.EzPickle.__init__(
+            self, scenario, render_mode, width, height, camera, frame_skip, goal_tolerance,
+            terminate_on_success, success_bonus, dist_weight, ctrl_cost_weight, safety_distance,
+            ft_noise_std, ft_bias, ft_dropout, xml_file,
+        )
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                             f"got {render_mode!r}")
+        if isinstance(scenario, str):
+            make_scenario(scenario, np.random.default_rng(0))  # validates the name
+        elif not isinstance(scenario, Scenario):
+            raise ValueError(
+                f"scenario must be a name or a Scenario, got {type(scenario).__name__}")
+        if int(frame_skip) != frame_skip or frame_skip < 1:
+            raise ValueError(f"frame_skip must be a positive integer, got {frame_skip!r}")
+        if not goal_tolerance > 0:
+            raise ValueError(f"goal_tolerance must be > 0, got {goal_tolerance!r}")
+        noise = np.asarray(ft_noise_std, dtype=np.float64).reshape(-1)
+        if noise.shape != (2,) or np.any(noise < 0) or not np.all(np.isfinite(noise)):
+            raise ValueError(
+                f"ft_noise_std must be (force_std, torque_std) >= 0, got {ft_noise_std!r}")
+        bias = np.zeros(6) if ft_bias is None else np.asarray(ft_bias, dtype=np.float64)
+        if bias.shape != (6,) or not np.all(np.isfinite(bias)):
+            raise ValueError(f"ft_bias must be a finite (6,) vector, got {ft_bias!r}")
+        if not 0.0 <= ft_dropout <= 1.0:
+            raise ValueError(f"ft_dropout must be a probability, got {ft_dropout!r}")
+
+        self.scenario_spec = scenario
+        self.render_mode = render_mode
+        self.width, self.height, self.camera = int(width), int(height), camera
+        self.frame_skip = int(frame_skip)
+        self.goal_tolerance = float(goal_tolerance)
+        self._terminate_on_success_arg = terminate_on_success
+        self.success_bonus = float(success_bonus)
+        self.dist_weight = float(dist_weight)
+        self.ctrl_cost_weight = float(ctrl_cost_weight)
+        self._safety_distance_arg = safety_distance
+        self._ft_std = np.repeat(noise, 3)
+        self._ft_bias = bias
+        self.ft_dropout = float(ft_dropout)
+        self._ft_noisy = bool(np.any(self._ft_std > 0) or np.any(bias != 0) or ft_dropout > 0)
+
+        # --- model, once -------------------------------------------------------------------
+        self.model = mujoco.MjModel.from_xml_path(xml_file)
+        self.model.opt.timestep = 0.002 / self.frame_skip
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.dt = m.opt.timestep * self.frame_skip  # [s] control period
+        self.qd_max = QD_MAX.copy()  # [rad/s]
+        self.joint_names = JOINT_NAMES
+        self._qadr = np.array([m.jnt_qposadr[m.joint(n).id] for n in JOINT_NAMES])
+        if not np.array_equal(self._qadr, np.arange(6)) or m.nv != 6 or m.nu != 6:
+            raise ValueError("the model must have exactly the six UR10e hinge joints and actuators")
+        self.q_min = m.jnt_range[:6, 0].copy()  # [rad]
+        self.q_max = m.jnt_range[:6, 1].copy()  # [rad]
+        self._tcp = m.site("tcp").id
+        self._ft_site = m.site("ft_sensor").id
+        self._tool = m.body("tool").id
+        self._tool_mass = float(m.body_subtreemass[self._tool])
+        self._f_adr = m.sensor_adr[m.sensor("ft_force").id]
+        self._t_adr = m.sensor_adr[m.sensor("ft_torque").id]
+        self._mocap = {n: m.body_mocapid[m.body(n).id] for n in ("goal", "obstacle", "hand")}
+        self._geoms = np.array([m.geom(n).id for n in POINT_GEOMS])
+        self._geom_bodies = [int(b) for b in m.geom_bodyid[self._geoms]]
+        self._half = m.geom_size[self._geoms, 1].copy()  # capsule half lengths [m]
+        k = 1 + len(POINT_GEOMS)
+        self._radii = np.concatenate([[0.0], m.geom_size[self._geoms, 0]])  # [m]
+        self._obstacle_geom = m.geom("obstacle_geom").id
+
+        # --- preallocated buffers (the RobotState arrays); q, qd, p, obstacle_vel are views of
+        # the observation buffer, which step() returns a copy of ------------------------------
+        self._obsbuf = np.zeros(OBS_DIM)
+        self._q = self._obsbuf[OBS_SLICES["q"]]
+        self._qd = self._obsbuf[OBS_SLICES["qd"]]
+        self._p = self._obsbuf[OBS_SLICES["p"]]
+        self._obs_vel = self._obsbuf[OBS_SLICES["obstacle_vel"]]
+        self._J = np.zeros((6, 6))
+        self._J_valid = False
+        self._points = np.zeros((k, 3))
+        self._pjac = np.zeros((k, 3, 6))
+        self._pjac_valid = False
+        self._dists = np.zeros(k)
+        self._obs_pos = np.zeros(3)
+        self._goal = np.zeros(3)
+        self._wrench = np.zeros(6)  # as measured (noise, NaN)
+        self._human_force = np.zeros(3)
+        self._human_active = False
+        self._bind_views()
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float64)
+
+        self.scenario: Scenario | None = None
+        self._ft_rng = np.random.default_rng(0)
+        self._n_clipped = 0
+        self._renderer = None
+        self._viewer = None
+        self._last_sync = 0.0
+
+    # ------------------------------------------------------------------------------------------
+    # Gymnasium API
+    # ------------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        if isinstance(self.scenario_spec, Scenario):
+            sc = self.scenario_spec
+        else:
+            sc = make_scenario(self.scenario_spec, self.np_random, self._clearance)
+        self.scenario = sc
+        sc.human.reset()
+        self.terminate_on_success = (sc.terminate_on_success if self._terminate_on_success_arg
+                                     is None else bool(self._terminate_on_success_arg))
+        self.safety_distance = (sc.safety_distance if self._safety_distance_arg is None
+                                else float(self._safety_distance_arg))
+        self.obstacle_radius = float(sc.obstacle_radius)
+        m.geom_size[self._obstacle_geom, 0] = self.obstacle_radius
+        self._ft_rng = np.random.default_rng(int(self.np_random.integers(2**63)))
+        self._n_clipped = 0
+        self._human_active = False
+        self._human_force[:] = 0.0
+
+        d.qpos[:] = sc.q0
+        d.qvel[:] = 0.0
+        d.ctrl[:] = 0.0
+        self._goal[:] = sc.goal
+        d.mocap_pos[self._mocap["goal"]] = sc.goal
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        self._scene_at(float(d.time), kinematics_done=True)
+        mujoco.mj_forward(m, d)  # sensors at t = 0 with the operator's force applied
+        self._read_wrench()
+        self._update_state()
+        if self.render_mode == "human":
+            self.render()
+        dist = float(np.linalg.norm(self._p - self._goal))
+        return self._get_obs(), self._info(dist < self.goal_tolerance, 0.0, 0.0, 0.0, dist)
+
+    def step(self, action):
+        a = self._check_action(action)
+        clipped = bool(np.any(np.abs(a) > 1.0))
+        if clipped:
+            a = np.clip(a, -1.0, 1.0)
+            self._n_clipped += 1
+        m, d = self.model, self.data
+        np.multiply(a, self.qd_max, out=self._v_ctrl)
+        t_expected = d.time + self.dt
+        for _ in range(self.frame_skip):
+            mujoco.mj_step2(m, d)  # forces at t: actuation, constraints, F/T; integrate to t + dt
+            self._read_wrench()
+            self._scene_at(float(d.time))  # obstacle, hand, operator force at t + dt (mj_step1)
+        # MuJoCo resets the data (time included) when it detects a divergence
+        diverged = abs(d.time - t_expected) > 1e-9 or not np.isfinite(self._v_qpos).all()
+        self._update_state()
+
+        dist = float(np.linalg.norm(self._p - self._goal))
+        is_success = dist < self.goal_tolerance
+        reward_dist = -self.dist_weight * dist
+        reward_ctrl = -self.ctrl_cost_weight * float(a @ a)
+        reward_success = self.success_bonus if is_success else 0.0
+        reward = reward_dist + reward_ctrl + reward_success
+        terminated = bool(diverged or (is_success and self.terminate_on_success))
+        info = self._info(is_success, reward_dist, reward_ctrl, reward_success, dist)
+        info["action_clipped"] = clipped
+        if diverged:
+            info["termination_reason"] = self._divergence_reason()
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), reward, terminated, False, info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode to gym.make")
+            return None
+        if self.render_mode == "rgb_array":
+            if self._renderer is None:
+                vis = self.model.vis.global_
+                vis.offwidth = max(vis.offwidth, self.width)
+                vis.offheight = max(vis.offheight, self.height)
+                self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+            self._renderer.update_scene(self.data, camera=self.camera)
+            return self._renderer.render()
+        # human: a passive viewer, synced at most at 60 Hz and kept at real time
+        if self._viewer is None:
+            from mujoco import viewer as mj_viewer
+
+            self._viewer = mj_viewer.launch_passive(self.model, self.data)
+            self._last_sync = time.perf_counter()
+            self._sim_at_sync = float(self.data.time)
+        now = time.perf_counter()
+        if now - self._last_sync >= 1.0 / 60.0 or self.data.time < self._sim_at_sync:
+            ahead = (self.data.time - self._sim_at_sync) - (now - self._last_sync)
+            if 0 < ahead < 1.0:
+                time.sleep(ahead)
+            self._viewer.sync()
+            self._last_sync = time.perf_counter()
+            self._sim_at_sync = float(self.data.time)
+        return None
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+
+    # ------------------------------------------------------------------------------------------
+    # The filter's view
+    # ------------------------------------------------------------------------------------------
+    def robot_state(self) -> RobotState:
+        """The plain state record of the current step (docs/ARCHITECTURE.md).
+
+        Cheap (no MuJoCo forward pass): every quantity is computed once per step; the point
+        Jacobians on the first call of a step. The arrays are buffers reused by the next
+        ``step()``/``reset()``; use ``.copy()`` to keep a record.
+        """
+        if self.scenario is None:
+            raise RuntimeError("call reset() before robot_state()")
+        if not self._pjac_valid:
+            m, d = self.model, self.data
+            pj = self._pjac
+            pj[0] = self._tcp_jacobian()[:3]
+            for i, b in enumerate(self._geom_bodies, start=1):
+                mujoco.mj_jac(m, d, pj[i], None, self._points[i], b)
+            self._pjac_valid = True
+        return RobotState(
+            t=float(self.data.time),
+            dt=self.dt,
+            q=self._q,
+            qd=self._qd,
+            p=self._p,
+            J=self._tcp_jacobian(),
+            points=self._points,
+            point_jacobians=self._pjac,
+            point_radii=self._radii,
+            obstacle_pos=self._obs_pos,
+            obstacle_vel=self._obs_vel,
+            obstacle_radius=self.obstacle_radius,
+            goal_pos=self._goal,
+            wrench=self._wrench,
+        )
+
+    # ------------------------------------------------------------------------------------------
+    # internals
+    # ------------------------------------------------------------------------------------------
+    def _check_action(self, action) -> np.ndarray:
+        try:
+            a = np.asarray(action)
+        except Exception as exc:  # e.g. ragged sequences
+            raise ValueError(f"action must be a numeric array of shape (6,): {exc}") from exc
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"action must be a real numeric array, got dtype {a.dtype} "
+                             f"({type(action).__name__})")
+        if a.shape != (6,):
+            raise ValueError(f"action must have shape (6,), got shape {a.shape}")
+        a = a.astype(np.float64)
+        if not np.isfinite(a).all():
+            bad = np.flatnonzero(~np.isfinite(a)).tolist()
+            raise ValueError(f"action has non-finite entries (NaN or inf) at indices {bad}: {a}")
+        return a
+
+    def _bind_views(self) -> None:
+        """Views into MjData (fixed buffers) and constants of the F/T conversion, once."""
+        m, d = self.model, self.data
+        self._v_qpos, self._v_qvel, self._v_ctrl = d.qpos, d.qvel, d.ctrl
+        self._v_tcp = d.site_xpos[self._tcp]
+        self._v_ft_R = d.site_xmat[self._ft_site].reshape(3, 3)
+        if self._t_adr != self._f_adr + 3:
+            raise ValueError("the torque sensor must follow the force sensor in the MJCF")
+        self._v_ft = d.sensordata[self._f_adr:self._f_adr + 6]
+        self._v_xfrc = d.xfrc_applied[self._tool]
+        self._v_tool_com = d.xipos[self._tool]
+        self._v_mocap_obs = d.mocap_pos[self._mocap["obstacle"]]
+        self._v_mocap_hand = d.mocap_pos[self._mocap["hand"]]
+        self._v_geom_xpos, self._v_geom_xmat = d.geom_xpos, d.geom_xmat
+        # F/T conversion, in the sensor frame (fixed in the tool): with s = [force; torque about
+        # the sensor origin] the flange exerts on the tool and g_l the tool weight in that frame,
+        # the environment's wrench about the TCP is  M s - G g_l  (tool at quasi-equilibrium).
+        mujoco.mj_kinematics(m, d)
+        R = d.site_xmat[self._ft_site].reshape(3, 3)
+        tcp = d.site_xpos[self._tcp]
+        r_l = R.T @ (d.site_xpos[self._ft_site] - tcp)  # sensor origin - TCP
+        c_l = R.T @ (d.xipos[self._tool] - tcp)  # tool CoM - TCP
+
+        def skew(v):
+            return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+        self._ft_M = -np.block([[np.eye(3), np.zeros((3, 3))], [skew(r_l), np.eye(3)]])
+        # weight in the sensor frame = R^T (m g) = m g_z R[2, :] (gravity along world z)
+        if np.any(m.opt.gravity[:2] != 0):
+            raise ValueError("gravity must point along the world z axis")
+        self._ft_G = self._tool_mass * m.opt.gravity[2] * np.vstack([np.eye(3), skew(c_l)])
+
+    def _divergence_reason(self) -> str:
+        w = self.data.warning
+        names = [mujoco.mjtWarning(i).name for i in _DIVERGENCE_WARNINGS if w[i].number > 0]
+        return ("simulation diverged (MuJoCo " + ", ".join(names or ["non-finite qpos"])
+                + "); MuJoCo reset the data, call reset()")
+
+    def _clearance(self, q: np.ndarray, pos: np.ndarray) -> float:
+        """Distance [m] of the robot at joint positions q to a point: used when drawing scenes."""
+        self.data.qpos[:] = q
+        mujoco.mj_kinematics(self.model, self.data)
+        self._p[:] = self.data.site_xpos[self._tcp]
+        self._obs_pos[:] = pos
+        self._update_points()
+        return float(self._dists.min())
+
+    def _scene_at(self, t: float, kinematics_done: bool = False) -> None:
+        """Move obstacle and hand to time t, run the position/velocity stages, apply F_h(t)."""
+        sc = self.scenario
+        pos, vel = sc.obstacle.pos_vel(t)
+        self._obs_pos[:] = pos
+        self._obs_vel[:] = vel
+        self._v_mocap_obs[:] = pos
+        if not kinematics_done:
+            mujoco.mj_step1(self.model, self.data)
+        self._J_valid = False
+        human = sc.human
+        if human.active_window(t) < 0 and not self._human_active:
+            return  # free motion, nothing applied (and nothing to clear)
+        p = self._v_tcp
+        f, active, x_hand = human.force(t, p, self._tcp_jacobian()[:3] @ self._v_qvel, pos)
+        self._human_force[:] = f
+        self._human_active = active
+        self._v_mocap_hand[:] = x_hand
+        xf = self._v_xfrc
+        if active:
+            xf[:3] = f  # applied at the TCP: the torque about the tool's CoM
+            xf[3:] = _cross(p - self._v_tool_com, f)
+        else:
+            xf[:] = 0.0
+
+    def _tcp_jacobian(self) -> np.ndarray:
+        """TCP Jacobian (6, 6) of the current kinematics, computed once per step."""
+        if not self._J_valid:
+            J = self._J
+            mujoco.mj_jacSite(self.model, self.data, J[:3], J[3:], self._tcp)
+            self._J_valid = True
+        return self._J
+
+    def _read_wrench(self) -> None:
+        """F/T sample of the forward pass just done (kinematics still of the same instant)."""
+        R = self._v_ft_R
+        loc = self._ft_M @ self._v_ft - self._ft_G @ R[2]  # (6,) sensor frame, about the TCP
+        w = self._wrench
+        np.matmul(loc.reshape(2, 3), R.T, out=w.reshape(2, 3))  # to the world frame
+        if self._ft_noisy:
+            rng = self._ft_rng
+            w += self._ft_bias + self._ft_std * rng.standard_normal(6)
+            if self.ft_dropout > 0 and rng.random() < self.ft_dropout:
+                w[:] = np.nan
+
+    def _update_points(self) -> None:
+        """Closest points of the capsule segments to the obstacle centre, and distances."""
+        o = self._obs_pos
+        C = self._v_geom_xpos[self._geoms]  # (6, 3) capsule centres
+        A = self._v_geom_xmat[self._geoms, 2::3]  # (6, 3) capsule axes (local z)
+        s = ((o - C) * A).sum(axis=1)
+        np.clip(s, -self._half, self._half, out=s)
+        P = self._points
+        P[0] = self._p
+        np.multiply(A, s[:, None], out=P[1:])
+        P[1:] += C
+        diff = P - o
+        np.sqrt((diff * diff).sum(axis=1), out=self._dists)
+        self._dists -= self._radii
+
+    def _update_state(self) -> None:
+        b = self._obsbuf
+        b[0:6] = self._v_qpos
+        b[6:12] = self._v_qvel
+        p = self._p
+        p[:] = self._v_tcp
+        np.subtract(self._goal, p, out=b[15:18])
+        np.subtract(self._obs_pos, p, out=b[18:21])
+        self._update_points()
+        self._pjac_valid = False
+
+    def _get_obs(self) -> np.ndarray:
+        obs = self._obsbuf
+        w = self._wrench
+        obs[24:30] = w if np.isfinite(w).all() else np.nan_to_num(w, nan=0.0)
+        return obs.copy()
+
+    def _info(self, is_success, reward_dist, reward_ctrl, reward_success, dist=None) -> dict:
+        if dist is None:
+            dist = float(np.linalg.norm(self._p - self._goal))
+        d_obs = float(self._dists.min())
+        cost = 1.0 if (d_obs < self.safety_distance or d_obs < self.obstacle_radius) else 0.0
+        return {
+            "reward_dist": reward_dist,
+            "reward_ctrl": reward_ctrl,
+            "reward_success": reward_success,
+            "cost": cost,
+            "obstacle_distance": d_obs,
+            "distance_to_goal": dist,
+            "ee_force": self._wrench.copy(),
+            "is_success": bool(is_success),
+            "human_active": self._human_active,
+            "human_force": self._human_force.copy(),
+            "action_clipped": False,
+            "n_action_clipped": self._n_clipped,
+        }

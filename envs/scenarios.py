@@ -1,0 +1,218 @@
+"""Scenarios: start pose, goal, obstacle trajectory and the operator's schedule of one episode.
+
+``make_scenario(name, rng, clearance)`` builds the :class:`Scenario` of an episode; the environment
+calls it at every ``reset`` (``"default"`` draws a new one from the env's seeded ``np_random``; the
+paper scenarios are fixed). A :class:`Scenario` instance can also be passed directly as the
+environment's ``scenario=`` argument (e.g. a paper scenario modified with ``dataclasses.replace``).
+
+Geometry of the paper scenarios (world = DH frame 0 of the robot, z up, table top at z = 0). The
+start pose ``Q_START`` has the tool pointing down with the TCP at about (0.541, 0.174, 0.447); the
+goal ``PAPER_GOAL`` = (0.79, 0.17, 0.30) is 0.29 m away (outwards and down).
+
+* ``paper_guided`` (Fig. "h_pos vs F_e"): no obstacle (parked at (2, 2, 1), > 2 m away). The
+  operator grabs the tool at t = 1.0 s, moves it through three points (1.2 s per segment), holds,
+  and releases at t = 4.9 s; then free motion back to the goal.
+* ``paper_obstacle`` (Fig. "h_pos vs d"): no operator. A 0.08 m sphere crosses the goal region on a
+  constant-velocity pass along +y at x = 0.80, z = 0.33, from y = -0.55 (t = 0) to y = 1.45
+  (t = 8 s, 0.25 m/s); it crosses the goal's y at t ~ 2.9 s, passing 0.035 m from the goal, so a
+  robot at the goal must retreat to keep D_min = 0.25 m; then it leaves (> 0.5 m away after ~5 s).
+* ``paper_passivity`` (Fig. "tank energy"): a static obstacle at (0.75, -0.35, 0.35), 0.58 m from
+  the start TCP and 0.52 m from the goal (both outside D* = 0.5 m). The operator grabs the tool at
+  t = 1.0 s and guides it towards the obstacle (hand target 0.2 m from its centre, reached in
+  2.5 s: inside D*, below D_min, so the robot must resist), holds, and releases at t = 7.0 s.
+
+``default``: start pose ``Q_START`` plus uniform noise of +-0.05 rad per joint; the goal is uniform
+in a cylindrical sector in front of the robot (radius 0.45-0.95 m from the base axis, azimuth
+within 70 deg of the start TCP's, height 0.15-0.70 m), at least 0.15 m from the start TCP; the
+obstacle (radius 0.08 m) is static, a linear pass, a circle or random waypoints (equally likely),
+everywhere at least 0.55 m from the base axis (the robot could not avoid it near its base), at
+least 0.40 m from the robot at t = 0, and a static one at least 0.30 m from the goal; zero to two
+operator windows between 0.5 s and 9 s, each towards a point, towards the obstacle, or push-pull.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from envs.human import (
+    HandWaypoints,
+    InteractionWindow,
+    PushPull,
+    SimulatedHuman,
+    TowardsObstacle,
+    TowardsPoint,
+)
+from envs.kinematics import tcp_fk
+from envs.trajectories import Circle, LinearPass, ObstacleTrajectory, Static, Waypoints
+
+__all__ = [
+    "Scenario",
+    "SCENARIOS",
+    "Q_START",
+    "PAPER_GOAL",
+    "PARKED_OBSTACLE",
+    "make_scenario",
+]
+
+Q_START = np.array([np.pi, -1.8, 2.0, -np.pi / 2 - 0.2, -np.pi / 2, 0.0])  # [rad]
+PAPER_GOAL = np.array([0.79, 0.17, 0.30])  # [m]
+PARKED_OBSTACLE = np.array([2.0, 2.0, 1.0])  # [m] out of the way
+OBSTACLE_RADIUS = 0.08  # [m]
+
+
+@dataclass
+class Scenario:
+    """Everything that defines an episode apart from the robot.
+
+    Attributes:
+        name: scenario name.
+        q0: start joint positions (6,) [rad] (joint velocities start at 0).
+        goal: goal of the TCP (3,) [m], fixed during the episode.
+        obstacle: obstacle trajectory (exact position and velocity).
+        obstacle_radius: obstacle sphere radius [m].
+        human: the simulated operator (windows, K_h, D_h, saturation).
+        terminate_on_success: end the episode when the TCP reaches the goal.
+        duration: the episode length the scenario is designed for [s] (<= 10 s, the registered
+            time limit; pass ``max_episode_steps`` to gym.make to change it).
+        safety_distance: D_min [m] the scenario is designed for. repulsion_distance: D* [m].
+    """
+
+    name: str
+    q0: np.ndarray
+    goal: np.ndarray
+    obstacle: ObstacleTrajectory
+    obstacle_radius: float = OBSTACLE_RADIUS
+    human: SimulatedHuman = field(default_factory=SimulatedHuman)
+    terminate_on_success: bool = True
+    duration: float = 10.0
+    safety_distance: float = 0.25
+    repulsion_distance: float = 0.5
+
+
+def _paper_guided(rng, clearance) -> Scenario:
+    path = HandWaypoints(
+        points=np.array([[0.60, -0.15, 0.55], [0.45, 0.35, 0.60], [0.62, 0.05, 0.45]]),
+        segment=1.2,
+    )
+    human = SimulatedHuman(windows=(InteractionWindow(1.0, 4.9, path, ramp=0.2),))
+    return Scenario("paper_guided", Q_START.copy(), PAPER_GOAL.copy(), Static(PARKED_OBSTACLE),
+                    human=human, terminate_on_success=False)
+
+
+def _paper_obstacle(rng, clearance) -> Scenario:
+    obstacle = LinearPass(start=[0.80, -0.55, 0.33], end=[0.80, 1.45, 0.33], t_start=0.0, t_end=8.0)
+    return Scenario("paper_obstacle", Q_START.copy(), PAPER_GOAL.copy(), obstacle,
+                    terminate_on_success=False)
+
+
+def _paper_passivity(rng, clearance) -> Scenario:
+    window = InteractionWindow(1.0, 7.0, TowardsObstacle(stop_distance=0.2, duration=2.5), ramp=0.2)
+    return Scenario("paper_passivity", Q_START.copy(), PAPER_GOAL.copy(),
+                    Static([0.75, -0.35, 0.35]), human=SimulatedHuman(windows=(window,)),
+                    terminate_on_success=False)
+
+
+def _sample_goal(rng: np.random.Generator, p0: np.ndarray) -> np.ndarray:
+    az0 = np.arctan2(p0[1], p0[0])
+    for _ in range(100):
+        r = rng.uniform(0.45, 0.95)
+        az = az0 + rng.uniform(-1.0, 1.0) * np.deg2rad(70.0)
+        g = np.array([r * np.cos(az), r * np.sin(az), rng.uniform(0.15, 0.70)])
+        if np.linalg.norm(g - p0) >= 0.15:
+            return g
+    return np.array([0.7, 0.2, 0.4])  # pragma: no cover
+
+
+def _sample_obstacle(rng: np.random.Generator, p0: np.ndarray) -> ObstacleTrajectory:
+    az0 = np.arctan2(p0[1], p0[0])
+
+    def point(r_lo=0.6, r_hi=1.2):
+        r = rng.uniform(r_lo, r_hi)
+        az = az0 + rng.uniform(-1.0, 1.0) * np.deg2rad(90.0)
+        return np.array([r * np.cos(az), r * np.sin(az), rng.uniform(0.1, 0.9)])
+
+    kind = int(rng.integers(4))
+    if kind == 0:
+        return Static(point())
+    if kind == 1:
+        a, b = point(), point()
+        speed = rng.uniform(0.1, 0.3)
+        t0 = rng.uniform(0.0, 3.0)
+        return LinearPass(a, b, t0, t0 + max(np.linalg.norm(b - a) / speed, 0.5))
+    if kind == 2:
+        r = rng.uniform(0.1, 0.3)
+        c = point(0.6 + r, 1.2)
+        period = rng.choice([-1.0, 1.0]) * rng.uniform(4.0, 10.0)
+        return Circle(c, r, period, rng.uniform(0, 2 * np.pi))
+    r = rng.uniform(0.6, 1.2, size=5)
+    az = az0 + rng.uniform(-1.0, 1.0, size=5) * np.deg2rad(90.0)
+    pts = np.stack([r * np.cos(az), r * np.sin(az), rng.uniform(0.1, 0.9, size=5)], axis=1)
+    times = np.concatenate([[0.0], np.cumsum(rng.uniform(1.5, 3.0, size=4))])
+    # straight segments between two points outside the base cylinder may still cut it: the
+    # caller's check rejects those
+    return Waypoints(pts, times)
+
+
+def _path_clear(traj: ObstacleTrajectory, q0, goal: np.ndarray, clearance, t_end: float) -> bool:
+    for t in np.linspace(0.0, t_end, 60):
+        pos, _ = traj.pos_vel(float(t))
+        if np.hypot(pos[0], pos[1]) < 0.55 or not 0.05 <= pos[2] <= 1.0:
+            return False
+    pos0, _ = traj.pos_vel(0.0)
+    if clearance is not None and clearance(q0, pos0) < 0.40:
+        return False
+    if isinstance(traj, Static) and np.linalg.norm(traj.pos - goal) < 0.30:
+        return False
+    return True
+
+
+def _default(rng: np.random.Generator, clearance) -> Scenario:
+    q0 = Q_START + rng.uniform(-0.05, 0.05, size=6)
+    p0 = tcp_fk(q0)
+    goal = _sample_goal(rng, p0)
+    for _ in range(200):
+        obstacle = _sample_obstacle(rng, p0)
+        if _path_clear(obstacle, q0, goal, clearance, 10.0):
+            break
+    else:  # pragma: no cover - practically never
+        obstacle = Static(PARKED_OBSTACLE)
+    windows = []
+    t = rng.uniform(0.5, 4.0)
+    for _ in range(int(rng.integers(0, 3))):
+        length = rng.uniform(1.0, 2.5)
+        if t + length > 9.0:
+            break
+        kind = int(rng.integers(3))
+        if kind == 0:
+            path = TowardsPoint(_sample_goal(rng, p0), duration=rng.uniform(0.8, 2.0))
+        elif kind == 1:
+            path = TowardsObstacle(stop_distance=rng.uniform(0.15, 0.4),
+                                   duration=rng.uniform(0.8, 2.0))
+        else:
+            d = rng.normal(size=3)
+            path = PushPull(d / np.linalg.norm(d), rng.uniform(0.05, 0.15), rng.uniform(0.3, 1.0))
+        windows.append(InteractionWindow(float(t), float(t + length), path))
+        t += length + rng.uniform(0.5, 3.0)
+    return Scenario("default", q0, goal, obstacle, human=SimulatedHuman(windows=tuple(windows)))
+
+
+SCENARIOS: dict[str, Callable[..., Scenario]] = {
+    "default": _default,
+    "paper_guided": _paper_guided,
+    "paper_obstacle": _paper_obstacle,
+    "paper_passivity": _paper_passivity,
+}
+
+
+def make_scenario(
+    name: str,
+    rng: np.random.Generator,
+    clearance: Callable[[np.ndarray, np.ndarray], float] | None = None,
+) -> Scenario:
+    """Build scenario ``name``; ``clearance(q, pos)``: distance [m] of the robot at q to a point."""
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; choose one of {sorted(SCENARIOS)}")
+    return SCENARIOS[name](rng, clearance)
