@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 from os import path
@@ -272,11 +273,23 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._f_adr = m.sensor_adr[m.sensor("ft_force").id]
         self._t_adr = m.sensor_adr[m.sensor("ft_torque").id]
         self._mocap = {n: m.body_mocapid[m.body(n).id] for n in ("goal", "obstacle", "hand")}
-        self._geoms = np.array([m.geom(n).id for n in POINT_GEOMS])
+        # robot points: row 0 the TCP (a geom at the site, half length 0), then the capsules.
+        # The per-step math runs on the contiguous geom range that holds them (a slice is far
+        # cheaper than a gather); other geoms of the range get radius -inf (distance +inf).
+        self._geoms = np.array([m.geom("tcp_point").id] + [m.geom(n).id for n in POINT_GEOMS])
         self._geom_bodies = [int(b) for b in m.geom_bodyid[self._geoms]]
-        self._half = m.geom_size[self._geoms, 1].copy()  # capsule half lengths [m]
-        k = 1 + len(POINT_GEOMS)
-        self._radii = np.concatenate([[0.0], m.geom_size[self._geoms, 0]])  # [m]
+        lo, hi = int(self._geoms.min()), int(self._geoms.max()) + 1
+        self._gslice = slice(lo, hi)
+        self._rows = self._geoms - lo  # record row i = range row _rows[i]
+        k = len(self._geoms)
+        self._radii = np.concatenate([[0.0], m.geom_size[self._geoms[1:], 0]])  # [m]
+        self._half_r = np.zeros(hi - lo)  # segment half lengths [m]
+        self._half_r[self._rows[1:]] = m.geom_size[self._geoms[1:], 1]
+        self._neg_half_r = -self._half_r
+        self._radii_r = np.full(hi - lo, -np.inf)
+        self._radii_r[self._rows] = self._radii
+        self._P_r = np.zeros((hi - lo, 3))
+        self._dists_r = np.zeros(hi - lo)
         self._obstacle_geom = m.geom("obstacle_geom").id
 
         # --- preallocated buffers (the RobotState arrays); q, qd, p, obstacle_vel are views of
@@ -291,7 +304,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._points = np.zeros((k, 3))
         self._pjac = np.zeros((k, 3, 6))
         self._pjac_valid = False
-        self._dists = np.zeros(k)
+        self._ones3 = np.ones(3)
+        self._obstacle_distance = np.inf
         self._obs_pos = np.zeros(3)
         self._goal = np.zeros(3)
         self._wrench = np.zeros(6)  # as measured (noise, NaN)
@@ -432,10 +446,12 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             raise RuntimeError("call reset() before robot_state()")
         if not self._pjac_valid:
             m, d = self.model, self.data
+            P = self._points
+            np.take(self._P_r, self._rows, axis=0, out=P)
             pj = self._pjac
             pj[0] = self._tcp_jacobian()[:3]
-            for i, b in enumerate(self._geom_bodies, start=1):
-                mujoco.mj_jac(m, d, pj[i], None, self._points[i], b)
+            for i in range(1, len(P)):
+                mujoco.mj_jac(m, d, pj[i], None, P[i], self._geom_bodies[i])
             self._pjac_valid = True
         return RobotState(
             t=float(self.data.time),
@@ -468,7 +484,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         if a.shape != (6,):
             raise ValueError(f"action must have shape (6,), got shape {a.shape}")
         a = a.astype(np.float64)
-        if not np.isfinite(a).all():
+        if not math.isfinite(a @ a) and not np.isfinite(a).all():  # a @ a may only overflow
             bad = np.flatnonzero(~np.isfinite(a)).tolist()
             raise ValueError(f"action has non-finite entries (NaN or inf) at indices {bad}: {a}")
         return a
@@ -518,7 +534,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._p[:] = self.data.site_xpos[self._tcp]
         self._obs_pos[:] = pos
         self._update_points()
-        return float(self._dists.min())
+        return self._obstacle_distance
 
     def _scene_at(self, t: float, kinematics_done: bool = False) -> None:
         """Move obstacle and hand to time t, run the position/velocity stages, apply F_h(t)."""
@@ -567,18 +583,19 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
 
     def _update_points(self) -> None:
         """Closest points of the capsule segments to the obstacle centre, and distances."""
-        o = self._obs_pos
-        C = self._v_geom_xpos[self._geoms]  # (6, 3) capsule centres
-        A = self._v_geom_xmat[self._geoms, 2::3]  # (6, 3) capsule axes (local z)
-        s = ((o - C) * A).sum(axis=1)
-        np.clip(s, -self._half, self._half, out=s)
-        P = self._points
-        P[0] = self._p
-        np.multiply(A, s[:, None], out=P[1:])
-        P[1:] += C
-        diff = P - o
-        np.sqrt((diff * diff).sum(axis=1), out=self._dists)
-        self._dists -= self._radii
+        g = self._gslice
+        C = self._v_geom_xpos[g]  # (r, 3) segment centres (the TCP's: a point)
+        A = self._v_geom_xmat[g, 2::3]  # (r, 3) segment axes (local z), unit
+        E = self._obs_pos - C
+        s = (E * A) @ self._ones3  # (r,) projection on the axis, then clipped to the segment
+        np.maximum(np.minimum(s, self._half_r, out=s), self._neg_half_r, out=s)
+        P = self._P_r
+        np.multiply(A, s[:, None], out=P)
+        P += C
+        np.subtract(P, self._obs_pos, out=E)
+        np.sqrt((E * E) @ self._ones3, out=self._dists_r)
+        self._dists_r -= self._radii_r
+        self._obstacle_distance = float(self._dists_r.min())
 
     def _update_state(self) -> None:
         b = self._obsbuf
@@ -600,7 +617,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
     def _info(self, is_success, reward_dist, reward_ctrl, reward_success, dist=None) -> dict:
         if dist is None:
             dist = float(np.linalg.norm(self._p - self._goal))
-        d_obs = float(self._dists.min())
+        d_obs = self._obstacle_distance
         cost = 1.0 if (d_obs < self.safety_distance or d_obs < self.obstacle_radius) else 0.0
         return {
             "reward_dist": reward_dist,

@@ -8,6 +8,7 @@ acceleration at each waypoint), so the motion is smooth.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -107,11 +108,12 @@ class Circle(ObstacleTrajectory):
                              f"radius={self.radius}, period={self.period}")
 
     def pos_vel(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        w = 2.0 * np.pi / self.period
+        w = 2.0 * math.pi / self.period
         ang = w * t + self.phase
-        c, s = np.cos(ang), np.sin(ang)
-        pos = self.center + self.radius * np.array([c, s, 0.0])
-        vel = self.radius * w * np.array([-s, c, 0.0])
+        c, s = math.cos(ang), math.sin(ang)
+        r = self.radius
+        pos = self.center + np.array([r * c, r * s, 0.0])
+        vel = np.array([-r * w * s, r * w * c, 0.0])
         return pos, vel
 
 

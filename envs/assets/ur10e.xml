@@ -121,6 +121,9 @@
                   <geom name="tool_capsule" class="black" type="capsule" fromto="0 0 0.02 0 0 0.08"
                         size="0.02"/>
                   <site name="tcp" pos="0 0 0.1" size="0.008" rgba="1 0 0 1"/>
+                  <!-- a point-like marker at the TCP (row 0 of the robot points), never collides -->
+                  <geom name="tcp_point" class="nocoll" type="sphere" pos="0 0 0.1" size="0.004"
+                        group="4"/>
                 </body>
               </body>
             </body>
