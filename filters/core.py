@@ -1,0 +1,385 @@
+"""The safety filter: state record + nominal joint velocity -> safe joint velocity + report.
+
+One step (DESIGN.md section 5, docs/ARCHITECTURE.md "Timing of one step"):
+
+1. read the wrench; non-finite entries (sensor dropout) are handled as below;
+2. integrate the variable admittance -> ``v_a``; ``q_dot_ref = q_dot_nominal + J^+ v_a``;
+3. write the rows (obstacle, joint limits, goal if enabled, passivity if the tank is used), the
+   objective and the bounds into the preallocated QP (:mod:`filters.qp`);
+4. solve with the configured backend; check the answer (finite, residuals <= ``residual_tol``)
+   whatever the solver says; clip it into the bounds and, if the hard passivity row is violated
+   within tolerance, scale the command towards 0 until it holds exactly (0 is feasible for both);
+   if the check fails: zero velocity (keeps T and every bound) and the fault is reported;
+5. anti-wind-up of the admittance (:mod:`filters.admittance`);
+6. tank update ``T(k+1) = min(T(k) + dt F_e^T J q_dot_safe, T_max)``.
+
+Wrench dropout (non-finite entries of ``state.wrench``): the admittance sees 0 for those entries
+(the virtual mass is not pushed by stale data, it only coasts and damps); the passivity row and the
+tank use the last valid value of each entry (zero before any), and during a dropout the tank is
+credited only losses (``min(0, dt F^T J q_dot)``), never a gain it could not measure. The report's
+``wrench_dropout`` says so. NaN never reaches the QP, the command or the tank.
+
+A non-finite entry in any other field the filter uses returns zero velocity with
+``fault = "non_finite_state: <field>"``. A malformed nominal command (shape, NaN) or a state record
+of the wrong shape or ``dt`` raises :class:`~filters.exceptions.FilterInputError`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import qpsolvers
+
+from .admittance import VariableAdmittance
+from .barriers import GoalBarrier, JointLimitBarrier, ObstacleBarrier
+from .config import FilterConfig
+from .exceptions import FilterInputError
+from .qp import QPAssembler, QPLayout, check_solution, make_backend, objective_value
+from .tank import EnergyTank
+
+__all__ = ["FilterReport", "SafetyFilter"]
+
+_STATE_FIELDS = ("q", "p", "J", "points", "point_jacobians", "point_radii", "obstacle_pos",
+                 "obstacle_vel")
+
+
+@dataclass
+class FilterReport:
+    """Everything one :meth:`SafetyFilter.step` did. Barrier values describe the input state.
+
+    Attributes:
+        q_dot_nominal, q_dot_ref, q_dot_safe: (n,) [rad/s] the policy's command, the reference
+            the QP tracked (nominal + admittance), the command sent.
+        v_a: (6,) admittance twist after the anti-wind-up [m/s; rad/s].
+        tank_energy: T(k+1) [J] after the step; tank_energy_before: T(k); tank_flow: the energy
+            credited this step [J] (before the cap), so ``tank_energy = min(before + flow, T_max)``.
+        cbf: name -> h (``obstacle`` and ``joint_limits`` the smallest over their rows, ``goal``,
+            ``tank`` = T(k) - eps). slack: name -> largest slack of the family (0 if hard).
+        violation: name -> bool (``obstacle``: obstacle_distance < D_min; ``collision``: the
+            obstacle touches the robot; ``joint_limits``; ``tank``: T(k) < eps). cost: 1.0 if any.
+        obstacle_distance: smallest ||c_i - p_obs|| - r_i [m].
+        qp_status: ``"solved"`` or the fault (``"not_found"``, ``"non_finite"``, ``"residual"``,
+            ``"solver_error: ..."``, ``"non_finite_state: <field>"``); fallback: zero velocity sent.
+        max_residual: largest row/bound violation of the solver's answer (before the repair).
+        objective: ``||q_dot - q_dot_ref||^2_W + sum l delta^2`` at the solver's answer; W: weight.
+        correction_norm: ``||q_dot_safe - q_dot_nominal||``; intervened: it exceeds
+            ``intervention_tol``. passivity_active: the passivity row is binding.
+        wrench: (6,) the wrench used by the tank and the passivity row; wrench_dropout: any entry
+            of the measured wrench was non-finite.
+        solve_time_s, step_time_s: wall-clock time of the solve and of the whole step [s].
+        n_qp_failures: faults since the last reset.
+    """
+
+    q_dot_nominal: np.ndarray
+    q_dot_ref: np.ndarray
+    q_dot_safe: np.ndarray
+    v_a: np.ndarray
+    tank_energy: float
+    tank_energy_before: float
+    tank_flow: float
+    cbf: dict[str, float]
+    slack: dict[str, float]
+    violation: dict[str, bool]
+    cost: float
+    obstacle_distance: float
+    qp_status: str
+    fallback: bool
+    max_residual: float
+    objective: float
+    W: float
+    correction_norm: float
+    intervened: bool
+    passivity_active: bool
+    wrench: np.ndarray
+    wrench_dropout: bool
+    solve_time_s: float = 0.0
+    step_time_s: float = 0.0
+    n_qp_failures: int = 0
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+class SafetyFilter:
+    """Tank-plus-CBF safety filter (Benzi and Secchi): ``step(state, q_dot_nominal) -> q_dot_safe``.
+
+    Args:
+        config: a :class:`~filters.config.FilterConfig` (defaults: the paper's values).
+        **overrides: fields of the config to change, e.g. ``SafetyFilter(goal_task=True)``.
+
+    Attributes:
+        config, tank (:class:`~filters.tank.EnergyTank`), admittance
+        (:class:`~filters.admittance.VariableAdmittance`), barriers (name -> barrier object),
+        backend (the solver), last_report (:class:`FilterReport` or None), last_solve_time_s,
+        n_qp_failures. :attr:`last_problem` is a copy of the last QP.
+    """
+
+    def __init__(self, config: FilterConfig | None = None, **overrides: Any):
+        cfg = config if config is not None else FilterConfig()
+        if overrides:
+            cfg = cfg.replace(**overrides)
+        self.config = cfg
+        self.n = cfg.n_joints
+        self.tank = EnergyTank(cfg.T0, cfg.eps, cfg.T_max, enforce=cfg.use_tank)
+        self.admittance = VariableAdmittance(cfg.M, cfg.D, cfg.K_rep, cfg.D_star,
+                                             cfg.gain_schedule, cfg.dls_threshold,
+                                             cfg.dls_damping)
+        self.barriers = {
+            "obstacle": ObstacleBarrier(cfg.xi_s, cfg.D_min, cfg.alpha_obstacle),
+            "joint_limits": JointLimitBarrier(cfg.q_min, cfg.q_max, cfg.xi_l,
+                                              cfg.alpha_joint_limits),
+            "goal": GoalBarrier(cfg.xi_p, cfg.alpha_goal),
+        }
+        self._slack_weights = {"obstacle": cfg.slack_weight_obstacle,
+                               "joint_limits": cfg.slack_weight_joint_limits,
+                               "goal": cfg.slack_weight_goal}
+        self._qd_max = np.asarray(cfg.qd_max, dtype=float)
+        self._qdd_dt = None if cfg.qdd_max is None else np.asarray(cfg.qdd_max) * cfg.dt
+        self.backend = make_backend(cfg.solver, cfg.solver_options)
+        self._assembler: QPAssembler | None = None
+        self._k = -1
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Clear the filter's state: tank to T0, admittance at rest, previous command 0."""
+        self.tank.reset()
+        self.admittance.reset()
+        self._wrench_last = np.zeros(6)
+        self._q_dot_prev = np.zeros(self.n)
+        self.n_qp_failures = 0
+        self.last_report: FilterReport | None = None
+        self.last_solve_time_s = 0.0
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["backend"] = None  # solver objects may hold native handles: rebuilt on load
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.backend = make_backend(self.config.solver, self.config.solver_options)
+
+    @property
+    def tank_energy(self) -> float:
+        """Current tank energy T [J]."""
+        return self.tank.energy
+
+    @property
+    def last_problem(self) -> qpsolvers.Problem | None:
+        """A copy of the last QP built (``qpsolvers.Problem``), safe to keep and re-solve."""
+        return None if self._assembler is None else self._assembler.snapshot()
+
+    # ------------------------------------------------------------------ building blocks
+    def _layout_for(self, k: int) -> QPAssembler:
+        if k != self._k or self._assembler is None:
+            cfg = self.config
+            hard = {name: math.isinf(w) for name, w in self._slack_weights.items()}
+            layout = QPLayout.build(self.n, k, goal=cfg.goal_task, passivity=cfg.use_tank,
+                                    hard=hard)
+            self._assembler = QPAssembler(layout, self._slack_weights)
+            self._k = k
+        return self._assembler
+
+    def _check_state(self, state) -> str | None:
+        """Shapes and dt (raises); returns the first non-finite field name, or None."""
+        n = self.n
+        J = state.J
+        points = state.points
+        k = points.shape[0] if getattr(points, "ndim", 0) == 2 else -1
+        if (state.q.shape != (n,) or J.shape != (6, n) or state.p.shape != (3,)
+                or k < 1 or points.shape != (k, 3) or state.point_jacobians.shape != (k, 3, n)
+                or state.point_radii.shape != (k,) or state.obstacle_pos.shape != (3,)
+                or state.obstacle_vel.shape != (3,) or state.wrench.shape != (6,)):
+            raise FilterInputError(
+                "state record has wrong shapes: expected q (n,), J (6, n), p (3,), points (k, 3) "
+                "with k >= 1, point_jacobians (k, 3, n), point_radii (k,), obstacle_pos (3,), "
+                f"obstacle_vel (3,), wrench (6,) with n = {n}; got q {np.shape(state.q)}, "
+                f"J {np.shape(J)}, points {np.shape(points)}, point_jacobians "
+                f"{np.shape(state.point_jacobians)}, wrench {np.shape(state.wrench)}")
+        dt = self.config.dt
+        if not abs(float(state.dt) - dt) <= 1e-9 * dt:
+            raise FilterInputError(f"state.dt = {state.dt!r} differs from FilterConfig.dt = {dt!r}")
+        total = 0.0
+        for name in _STATE_FIELDS:  # one sum per array: NaN/inf anywhere makes it non-finite
+            total += getattr(state, name).sum()
+        if not math.isfinite(total):
+            for name in _STATE_FIELDS:
+                if not np.isfinite(getattr(state, name)).all():
+                    return name
+            return "state"  # finite entries whose sum overflows: not a usable state either
+        if self.config.goal_task and not np.isfinite(state.goal_pos).all():
+            return "goal_pos"
+        return None
+
+    def _wrench(self, state) -> tuple[np.ndarray, np.ndarray, bool]:
+        """``(F for the admittance, F for the tank, dropout)`` (see the module docstring)."""
+        F = np.asarray(state.wrench, dtype=float)
+        if math.isfinite(F.sum()):
+            self._wrench_last = F.copy()
+            return F, F, False
+        bad = ~np.isfinite(F)
+        F_tank = np.where(bad, self._wrench_last, F)
+        self._wrench_last = F_tank
+        return np.where(bad, 0.0, F), F_tank, True
+
+    def evaluate(self, state) -> tuple[dict[str, float], dict[str, bool], float, float]:
+        """Barrier values and violations of a state, without solving anything.
+
+        Returns ``(cbf, violation, cost, obstacle_distance)`` as in :class:`FilterReport`, with
+        ``cbf["tank"] = T - eps`` for the current tank energy (used by the wrapper on the state
+        after the environment's step).
+        """
+        h_obs = self.barriers["obstacle"].compute_barrier(state)
+        h_jl = self.barriers["joint_limits"].compute_barrier(state)
+        e = state.p - state.goal_pos
+        h_goal = -self.config.xi_p * float(e @ e)
+        return self._summarise(state, h_obs, h_jl, h_goal, self.tank.energy)
+
+    def _summarise(self, state, h_obs, h_jl, h_goal, T):
+        cfg = self.config
+        r = state.point_radii
+        # ||c_i - p_obs||^2 recovered from h_i, so the distance costs no second pass
+        d2 = h_obs / cfg.xi_s + (cfg.D_min + r) ** 2
+        dist = float((np.sqrt(np.maximum(d2, 0.0)) - r).min())
+        h_jl_min = float(h_jl.min())
+        cbf = {"obstacle": float(h_obs.min()), "joint_limits": h_jl_min, "goal": h_goal,
+               "tank": T - cfg.eps}
+        violation = {
+            "obstacle": dist < cfg.D_min,
+            "collision": dist < float(state.obstacle_radius),
+            # h_i < 0 exactly when q_i is outside [q-_i, q+_i]
+            "joint_limits": h_jl_min < 0.0,
+            "tank": T < cfg.eps - 1e-9,
+        }
+        cost = 1.0 if (violation["obstacle"] or violation["collision"]
+                       or violation["joint_limits"] or violation["tank"]) else 0.0
+        return cbf, violation, cost, dist
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on ``q_dot`` for the next step: speed limits, intersected with the acceleration
+        limits around the previous command when configured, the latter widened to contain 0."""
+        lb = -self._qd_max
+        ub = self._qd_max
+        if self._qdd_dt is not None:
+            prev = self._q_dot_prev
+            lb = np.maximum(lb, np.minimum(prev - self._qdd_dt, 0.0))
+            ub = np.minimum(ub, np.maximum(prev + self._qdd_dt, 0.0))
+        return lb, ub
+
+    def build(self, state, q_dot_ref: np.ndarray, W: float, a: np.ndarray | None = None
+              ) -> tuple[qpsolvers.Problem, dict[str, np.ndarray]]:
+        """Write this step's QP into the preallocated arrays; returns the live problem and the
+        barrier values ``{name: h}`` of the rows. ``a = dt J^T F_e`` for the passivity row."""
+        asm = self._layout_for(state.points.shape[0])
+        L = asm.layout
+        asm.set_objective(W, q_dot_ref)
+        values = {}
+        for name, _rows, _cols in L.families:
+            G_view, h_view = asm.rows(name)
+            values[name] = self.barriers[name].write_rows(state, G_view, h_view)
+        if L.passivity is not None:
+            asm.set_passivity(a if a is not None else np.zeros(self.n), self.tank.rhs())
+        lb, ub = self.bounds()
+        asm.set_bounds(lb, ub)
+        return asm.problem, values
+
+    # ------------------------------------------------------------------ the step
+    def step(self, state, q_dot_nominal) -> np.ndarray:
+        """Safe joint velocity (n,) [rad/s] for ``state``; the details go to :attr:`last_report`."""
+        t_start = time.perf_counter()
+        cfg = self.config
+        n = self.n
+        q_nom = np.asarray(q_dot_nominal, dtype=float)
+        if q_nom.shape != (n,):
+            raise FilterInputError(f"q_dot_nominal has shape {q_nom.shape}, expected ({n},)")
+        if not np.isfinite(q_nom).all():
+            raise FilterInputError(f"q_dot_nominal is not finite: {q_nom}")
+        bad_field = self._check_state(state)
+        T_before = self.tank.energy
+        if bad_field is not None:
+            return self._fallback_step(state, q_nom, T_before, f"non_finite_state: {bad_field}",
+                                       t_start)
+
+        J = state.J
+        dt = cfg.dt
+        F_adm, F_tank, dropout = self._wrench(state)
+        self.admittance.integrate(state.t, dt, F_adm, state.p, state.obstacle_pos)
+        q_ref = q_nom + self.admittance.joint_velocity(J)
+        W = min(1.0 + cfg.kappa * float(F_adm @ F_adm), cfg.W_max)
+        a = self.tank.power_coefficients(F_tank, J, dt)
+
+        problem, values = self.build(state, q_ref, W, a)
+        t_solve = time.perf_counter()
+        x, solver_status = self.backend.solve(problem)
+        self.last_solve_time_s = time.perf_counter() - t_solve
+        status, max_res = check_solution(problem, x, cfg.residual_tol)
+        if status == "not_found" and solver_status != "not_found":
+            status = solver_status
+        asm = self._assembler
+        L = asm.layout
+        if status == "solved":
+            q_safe = np.minimum(np.maximum(x[:n], problem.lb[:n]), problem.ub[:n])
+            passivity_active = False
+            if cfg.use_tank:
+                rhs = T_before - cfg.eps  # >= 0
+                flow = float(a @ q_safe)
+                if flow < -rhs:  # within residual_tol: scale towards 0, which satisfies the row
+                    q_safe *= rhs / -flow
+                passivity_active = flow <= -rhs + cfg.residual_tol and bool(a.any())
+            slack = {}
+            for name, _rows, cols in L.families:
+                slack[name] = float(x[cols].max()) if cols is not None else 0.0
+            objective = objective_value(x, n, W, q_ref, asm.slack_weights)
+            fallback = False
+        else:
+            q_safe = np.zeros(n)
+            passivity_active = False
+            slack = {name: 0.0 for name, _r, _c in L.families}
+            objective = math.nan
+            fallback = True
+            self.n_qp_failures += 1
+
+        if cfg.anti_windup:
+            self.admittance.clamp_to_realised(J @ (q_safe - q_nom))
+        flow = self.tank.update(a, q_safe, inflow_allowed=not dropout)
+        self._q_dot_prev = q_safe
+
+        h_goal = float(values["goal"][0]) if "goal" in values else \
+            -cfg.xi_p * float((state.p - state.goal_pos) @ (state.p - state.goal_pos))
+        cbf, violation, cost, dist = self._summarise(state, values["obstacle"],
+                                                     values["joint_limits"], h_goal, T_before)
+        dq = q_safe - q_nom
+        correction = math.sqrt(dq @ dq)
+        self.last_report = FilterReport(
+            q_dot_nominal=q_nom, q_dot_ref=q_ref, q_dot_safe=q_safe, v_a=self.admittance.v_a,
+            tank_energy=self.tank.energy, tank_energy_before=T_before, tank_flow=flow, cbf=cbf,
+            slack=slack, violation=violation, cost=cost, obstacle_distance=dist,
+            qp_status=status, fallback=fallback, max_residual=max_res, objective=objective, W=W,
+            correction_norm=correction, intervened=correction > cfg.intervention_tol,
+            passivity_active=passivity_active, wrench=F_tank, wrench_dropout=dropout,
+            solve_time_s=self.last_solve_time_s, n_qp_failures=self.n_qp_failures)
+        self.last_report.step_time_s = time.perf_counter() - t_start
+        return q_safe.copy()
+
+    def _fallback_step(self, state, q_nom, T_before, status, t_start) -> np.ndarray:
+        """Zero velocity for a state the filter cannot use; nothing else changes."""
+        n = self.n
+        self.n_qp_failures += 1
+        q_safe = np.zeros(n)
+        self._q_dot_prev = q_safe
+        nan_cbf = {"obstacle": math.nan, "joint_limits": math.nan, "goal": math.nan,
+                   "tank": T_before - self.config.eps}
+        self.last_solve_time_s = 0.0
+        self.last_report = FilterReport(
+            q_dot_nominal=q_nom, q_dot_ref=q_nom.copy(), q_dot_safe=q_safe,
+            v_a=self.admittance.v_a, tank_energy=self.tank.energy, tank_energy_before=T_before,
+            tank_flow=0.0, cbf=nan_cbf, slack={}, violation={}, cost=0.0,
+            obstacle_distance=math.nan, qp_status=status, fallback=True, max_residual=math.inf,
+            objective=math.nan, W=1.0, correction_norm=float(np.linalg.norm(q_nom)),
+            intervened=True, passivity_active=False, wrench=self._wrench_last.copy(),
+            wrench_dropout=False, n_qp_failures=self.n_qp_failures)
+        self.last_report.step_time_s = time.perf_counter() - t_start
+        return q_safe.copy()

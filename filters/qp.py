@@ -1,0 +1,238 @@
+"""One convex QP per step: layout, assembly into preallocated arrays, solve, check.
+
+Decision variable ``x = [q_dot (n); delta (n_s)]`` (one slack per soft CBF row). qpsolvers form
+``min 1/2 x^T P x + q^T x  s.t.  G x <= h,  lb <= x <= ub`` with::
+
+    P = 2 diag(W 1_n, l),   q = [-2 W q_dot_ref; 0]          (W = min(1 + kappa ||F_e||^2, W_max))
+
+so ``1/2 x^T P x + q^T x + W ||q_dot_ref||^2 = ||q_dot - q_dot_ref||^2_W + sum_m l_m delta_m^2``.
+Rows, in this order (:class:`QPLayout` keeps the slices): the obstacle rows (one per robot
+point), the joint-limit rows, the goal row (if enabled), the passivity row (if the tank is used,
+never a slack). Soft rows carry ``-1`` in their slack column, written once. Bounds: the joint speed
+limits (and acceleration limits) on ``q_dot``, ``0 <= delta``.
+
+Building and solving are separate (mink's ``build_ik`` / ``solve_ik``): :class:`QPAssembler`
+fills one ``qpsolvers.Problem`` whose arrays are allocated once per layout; a *backend*
+(:class:`QpsolversBackend`, or any object with ``solve(problem) -> (x | None, status)``
+registered in :data:`SOLVER_BACKENDS`) solves it; :func:`check_solution` then checks the answer
+(finite, every row and bound within ``tol``) whatever status the solver reported.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import qpsolvers
+
+__all__ = [
+    "DEFAULT_SOLVER_OPTIONS",
+    "SOLVER_BACKENDS",
+    "QPAssembler",
+    "QPLayout",
+    "QpsolversBackend",
+    "available_backends",
+    "check_solution",
+    "check_solver_options",
+    "make_backend",
+    "objective_value",
+]
+
+#: Options given to solvers through qpsolvers unless the user sets them: tolerances tight enough for
+#: :func:`check_solution` at its default ``tol = 1e-6`` (the first-order solvers' defaults are not).
+DEFAULT_SOLVER_OPTIONS: dict[str, dict[str, Any]] = {
+    # OSQP (first order) often stops short of 1e-6 on these problems (slack weights 1e6 make P
+    # ill-conditioned): the check then rejects its answer and the filter falls back to zero.
+    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 10000},
+    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
+    "scs": {"eps_abs": 1e-9, "eps_rel": 1e-9},
+}
+
+
+@dataclass(frozen=True)
+class QPLayout:
+    """Sizes and row/column slices of the QP, fixed for a number ``k`` of obstacle points.
+
+    ``families``: ``(name, rows slice, slack column slice or None for hard rows)``.
+    """
+
+    n: int
+    n_slack: int
+    n_rows: int
+    obstacle: slice
+    joint_limits: slice
+    goal: slice | None
+    passivity: int | None
+    families: tuple[tuple[str, slice, slice | None], ...]
+
+    @property
+    def nx(self) -> int:
+        return self.n + self.n_slack
+
+    @staticmethod
+    def build(n: int, k: int, goal: bool, passivity: bool,
+              hard: Mapping[str, bool]) -> QPLayout:
+        """Layout for ``n`` joints, ``k`` obstacle points; ``hard[name]`` rows get no slack."""
+        sizes = [("obstacle", k), ("joint_limits", n)] + ([("goal", 1)] if goal else [])
+        row = 0
+        col = n
+        fams = []
+        slices = {}
+        for name, m in sizes:
+            rows = slice(row, row + m)
+            cols = None if hard.get(name, False) else slice(col, col + m)
+            if cols is not None:
+                col += m
+            fams.append((name, rows, cols))
+            slices[name] = rows
+            row += m
+        pas = None
+        if passivity:
+            pas = row
+            row += 1
+        return QPLayout(n=n, n_slack=col - n, n_rows=row, obstacle=slices["obstacle"],
+                        joint_limits=slices["joint_limits"], goal=slices.get("goal"),
+                        passivity=pas, families=tuple(fams))
+
+
+class QPAssembler:
+    """Preallocated ``P, q, G, h, lb, ub`` and the one ``qpsolvers.Problem`` over them.
+
+    Per step, only values are written (no new matrices): :meth:`set_objective`,
+    the barriers' ``write_rows`` into :meth:`rows` views, :meth:`set_passivity`,
+    :meth:`set_bounds`. ``problem`` is the live object (overwritten next step).
+    """
+
+    def __init__(self, layout: QPLayout, slack_weights: Mapping[str, float]):
+        self.layout = L = layout
+        nx = L.nx
+        self.P = np.zeros((nx, nx))
+        self.q = np.zeros(nx)
+        self.G = np.zeros((L.n_rows, nx))
+        self.h = np.zeros(L.n_rows)
+        self.lb = np.zeros(nx)
+        self.ub = np.full(nx, np.inf)
+        self._diag_q = np.arange(L.n)
+        self.slack_weights = np.zeros(L.n_slack)
+        for name, rows, cols in L.families:
+            if cols is None:
+                continue
+            m = rows.stop - rows.start
+            self.G[rows.start + np.arange(m), cols.start + np.arange(m)] = -1.0
+            self.slack_weights[cols.start - L.n: cols.stop - L.n] = slack_weights[name]
+        sd = np.arange(L.n, nx)
+        self.P[sd, sd] = 2.0 * self.slack_weights
+        self.problem = qpsolvers.Problem(self.P, self.q, self.G, self.h, None, None,
+                                         self.lb, self.ub)
+
+    def rows(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Views ``(G[rows, :n], h[rows])`` of a row family, for its barrier to write into."""
+        rows = getattr(self.layout, name)
+        return self.G[rows, : self.layout.n], self.h[rows]
+
+    def set_objective(self, W: float, q_dot_ref: np.ndarray) -> None:
+        """``P[:n, :n] = 2 W I``, ``q[:n] = -2 W q_dot_ref``."""
+        self.P[self._diag_q, self._diag_q] = 2.0 * W
+        np.multiply(q_dot_ref, -2.0 * W, out=self.q[: self.layout.n])
+
+    def set_passivity(self, a: np.ndarray, rhs: float) -> None:
+        """Row ``-a . q_dot <= rhs`` (``a = dt J^T F_e``, ``rhs = T - eps``)."""
+        i = self.layout.passivity
+        np.negative(a, out=self.G[i, : self.layout.n])
+        self.h[i] = rhs
+
+    def set_bounds(self, lb: np.ndarray, ub: np.ndarray) -> None:
+        n = self.layout.n
+        self.lb[:n] = lb
+        self.ub[:n] = ub
+
+    def snapshot(self) -> qpsolvers.Problem:
+        """A deep copy of the current problem (safe to keep across steps)."""
+        return copy.deepcopy(self.problem)
+
+
+def objective_value(x: np.ndarray, n: int, W: float, q_dot_ref: np.ndarray,
+                    slack_weights: np.ndarray) -> float:
+    """``||q_dot - q_dot_ref||^2_W + sum_m l_m delta_m^2`` at ``x = [q_dot; delta]``.
+
+    Equals ``1/2 x^T P x + q^T x + W ||q_dot_ref||^2`` of the assembled problem.
+    """
+    e = x[:n] - q_dot_ref
+    d = x[n:]
+    return float(W * (e @ e) + slack_weights @ (d * d))
+
+
+def check_solution(problem: qpsolvers.Problem, x: np.ndarray | None,
+                   tol: float) -> tuple[str, float]:
+    """Check ``x`` against every row and bound: returns ``(status, max_violation)``.
+
+    ``status`` is ``"solved"`` if ``x`` is finite, has the right shape and violates no row or
+    bound by more than ``tol`` (absolute, in the units of each row); otherwise ``"not_found"``,
+    ``"non_finite"`` or ``"residual"``. ``max_violation`` is ``max(G x - h, lb - x, x - ub, 0)``.
+    """
+    if x is None:
+        return "not_found", math.inf
+    if x.shape != problem.q.shape or not np.isfinite(x).all():
+        return "non_finite", math.inf
+    viol = 0.0
+    if problem.G is not None and problem.G.shape[0]:
+        viol = max(viol, float((problem.G @ x - problem.h).max()))
+    if problem.lb is not None:
+        viol = max(viol, float((problem.lb - x).max()))
+    if problem.ub is not None:
+        viol = max(viol, float((x - problem.ub).max()))
+    return ("solved" if viol <= tol else "residual"), viol
+
+
+class QpsolversBackend:
+    """Solve through ``qpsolvers.solve_problem`` with a named solver and options."""
+
+    def __init__(self, solver: str, options: Mapping[str, Any] | None = None):
+        self.solver = solver
+        self.options = {**DEFAULT_SOLVER_OPTIONS.get(solver, {}), **dict(options or {})}
+
+    def solve(self, problem: qpsolvers.Problem) -> tuple[np.ndarray | None, str]:
+        """``(x, status)``: ``x`` is None when the solver found nothing or raised."""
+        try:
+            sol = qpsolvers.solve_problem(problem, solver=self.solver, **self.options)
+        except Exception as exc:  # noqa: BLE001 - any solver failure becomes a reported fault
+            return None, f"solver_error: {type(exc).__name__}: {exc}"
+        if not sol.found or sol.x is None:
+            return None, "not_found"
+        return np.asarray(sol.x, dtype=float), "found"
+
+
+#: name -> factory ``(options) -> backend``. Every qpsolvers solver is available by its name; fast
+#: paths (a solver's own API with its setup reused) register here under a new name.
+SOLVER_BACKENDS: dict[str, Callable[[Mapping[str, Any]], Any]] = {}
+
+
+def available_backends() -> list[str]:
+    """Names accepted by ``FilterConfig.solver``."""
+    return sorted(set(qpsolvers.available_solvers) | set(SOLVER_BACKENDS))
+
+
+def make_backend(name: str, options: Mapping[str, Any] | None = None):
+    """The backend object for a solver name (a registered fast path first, then qpsolvers)."""
+    if name in SOLVER_BACKENDS:
+        return SOLVER_BACKENDS[name](dict(options or {}))
+    if name in qpsolvers.available_solvers:
+        return QpsolversBackend(name, options)
+    raise KeyError(f"unknown solver {name!r}; available: {available_backends()}")
+
+
+def check_solver_options(name: str, options: Mapping[str, Any]) -> list[str]:
+    """Option names the solver does not know (qpsolvers would drop them silently).
+
+    Checked for PIQP (against its settings object); other solvers report their own errors.
+    """
+    if name == "piqp" and options:
+        import piqp
+
+        settings = piqp.DenseSolver().settings
+        return sorted(k for k in options if not hasattr(settings, k))
+    return []

@@ -1,0 +1,52 @@
+"""The plain state record the filter core reads (docs/ARCHITECTURE.md, "The state record").
+
+The core only reads attributes (duck typing): ``env.unwrapped.robot_state()`` is passed as is.
+:class:`RobotState` is the same record for integrators (a real arm, a test), with the same field
+names, shapes and units. All arrays float64, world frame, SI units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["RobotState"]
+
+
+@dataclass
+class RobotState:
+    """State of the robot and its surroundings at control step k.
+
+    Attributes:
+        t: simulation (or wall) time [s].
+        dt: control period [s].
+        q: joint positions (n,) [rad].
+        qd: measured joint velocities (n,) [rad/s].
+        p: control point (TCP) position (3,) [m].
+        J: Jacobian of the control point (6, n) [m/rad; rad/rad], rows [linear xyz; angular xyz].
+        points: robot points for the obstacle CBF (k, 3) [m]; row 0 is the TCP.
+        point_jacobians: translational Jacobians of those points (k, 3, n) [m/rad].
+        point_radii: radius of the geometry around each point (k,) [m] (0 for the TCP).
+        obstacle_pos: obstacle centre (3,) [m].
+        obstacle_vel: obstacle velocity (3,) [m/s], exact.
+        obstacle_radius: obstacle sphere radius [m].
+        goal_pos: goal of the control point (3,) [m].
+        wrench: F/T reading [force; torque] (6,) [N; N m] exerted by the environment on the tool,
+            world frame; NaN entries mark a dropped-out sample.
+    """
+
+    t: float
+    dt: float
+    q: np.ndarray
+    qd: np.ndarray
+    p: np.ndarray
+    J: np.ndarray
+    points: np.ndarray
+    point_jacobians: np.ndarray
+    point_radii: np.ndarray
+    obstacle_pos: np.ndarray
+    obstacle_vel: np.ndarray
+    obstacle_radius: float
+    goal_pos: np.ndarray
+    wrench: np.ndarray

@@ -1,0 +1,57 @@
+"""The discrete energy tank (Secchi ICRA'19) and its passivity row.
+
+Update with the commanded task velocity ``gamma = J q_dot_safe`` (DESIGN.md section 5)::
+
+    T(k+1) = min(T(k) + dt F_e(k)^T J(k) q_dot_safe(k), T_max)         [J]
+
+The passivity row, linear in ``q_dot`` and without slack, keeps ``T(k+1) >= eps``::
+
+    dt F_e^T J q_dot >= eps - T(k)     <=>     -(dt J^T F_e)^T q_dot <= T(k) - eps
+
+``q_dot = 0`` satisfies it whenever ``T(k) >= eps``; with ``F_e = 0`` (free motion) it reads
+``0 <= T(k) - eps`` and is inactive (paper Prop. 2).
+
+With ``enforce=False`` the row is not used but the energy is still accounted (without the floor),
+so the value may drop below ``eps`` and below 0: the energy a non-passive controller took out.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["EnergyTank"]
+
+
+class EnergyTank:
+    """Energy ``T`` [J] of the tank: initial ``T0``, floor ``eps``, cap ``T_max``."""
+
+    def __init__(self, T0: float, eps: float, T_max: float, enforce: bool = True):
+        self.T0 = float(T0)
+        self.eps = float(eps)
+        self.T_max = float(T_max)
+        self.enforce = bool(enforce)
+        self.energy = self.T0
+
+    def reset(self) -> None:
+        self.energy = self.T0
+
+    @staticmethod
+    def power_coefficients(F_e: np.ndarray, J: np.ndarray, dt: float) -> np.ndarray:
+        """``a = dt J^T F_e`` (n,) [J s/rad]: one step puts ``a . q_dot`` into the tank [J]."""
+        return dt * (F_e @ J)
+
+    def rhs(self) -> float:
+        """Right-hand side ``T(k) - eps`` [J] of the row ``-a . q_dot <= T(k) - eps``."""
+        return self.energy - self.eps
+
+    def update(self, a: np.ndarray, q_dot: np.ndarray, inflow_allowed: bool = True) -> float:
+        """Apply one step; returns the energy flow ``a . q_dot`` actually credited [J].
+
+        ``inflow_allowed=False`` credits only losses (``min(0, a . q_dot)``): used while the
+        wrench is not measured (sensor dropout), where a gain could not be trusted.
+        """
+        flow = float(a @ q_dot)
+        if not inflow_allowed and flow > 0.0:
+            flow = 0.0
+        self.energy = min(self.energy + flow, self.T_max)
+        return flow

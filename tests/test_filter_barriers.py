@@ -1,0 +1,143 @@
+"""Finite differences confirm every barrier gradient, dh/dt, the repulsive force and J^+."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_filter_kinematics import Q_HOME, ur10e_state
+
+from filters import (
+    GoalBarrier,
+    JointLimitBarrier,
+    ObstacleBarrier,
+    dls_solve,
+    repulsive_force,
+    repulsive_potential,
+)
+from filters.config import UR10E_Q_MAX, UR10E_Q_MIN
+
+H = 1e-6
+
+
+def numeric_dhdq(barrier, make_state, q):
+    """Central differences of h(q), the record rebuilt at each q (closest points recomputed)."""
+    cols = []
+    for j in range(q.shape[0]):
+        dq = np.zeros_like(q)
+        dq[j] = H
+        cols.append((barrier.compute_barrier(make_state(q + dq))
+                     - barrier.compute_barrier(make_state(q - dq))) / (2 * H))
+    return np.stack(cols, axis=1)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_obstacle_gradient_matches_finite_differences(seed):
+    rng = np.random.default_rng(seed)
+    q = Q_HOME + rng.uniform(-0.8, 0.8, 6)
+    obs = ur10e_state(q).p + rng.uniform(-0.4, 0.4, 3)
+
+    def make(qq):
+        return ur10e_state(qq, obstacle_pos=obs)
+
+    b = ObstacleBarrier(xi_s=10.0, D_min=0.25)
+    np.testing.assert_allclose(b.compute_jacobian(make(q)), numeric_dhdq(b, make, q),
+                               rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_obstacle_time_derivative_matches_finite_differences(seed):
+    """dh/dt with the obstacle's true velocity: h along p_obs(t) = p0 + v t at fixed q."""
+    rng = np.random.default_rng(seed)
+    q = Q_HOME + rng.uniform(-0.8, 0.8, 6)
+    p0 = ur10e_state(q).p + rng.uniform(-0.4, 0.4, 3)
+    v = rng.uniform(-1.0, 1.0, 3)
+    b = ObstacleBarrier()
+    s = ur10e_state(q, obstacle_pos=p0, obstacle_vel=v)
+    # points moved as the closest points of the moved obstacle: envelope theorem again
+    hp = b.compute_barrier(ur10e_state(q, obstacle_pos=p0 + H * v))
+    hm = b.compute_barrier(ur10e_state(q, obstacle_pos=p0 - H * v))
+    np.testing.assert_allclose(b.compute_time_derivative(s), (hp - hm) / (2 * H), rtol=1e-6,
+                               atol=1e-6)
+
+
+def test_obstacle_barrier_value_and_radius():
+    s = ur10e_state(Q_HOME)
+    b = ObstacleBarrier(xi_s=10.0, D_min=0.25)
+    d = np.linalg.norm(s.points - s.obstacle_pos, axis=1)
+    np.testing.assert_allclose(b.compute_barrier(s), 10.0 * (d**2 - (0.25 + s.point_radii) ** 2))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_joint_limit_gradient_matches_finite_differences(seed):
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-3.0, 3.0, 6)
+    b = JointLimitBarrier(UR10E_Q_MIN, UR10E_Q_MAX, xi_l=1.0)
+
+    def make(qq):
+        return ur10e_state(qq)
+
+    np.testing.assert_allclose(b.compute_jacobian(make(q)), numeric_dhdq(b, make, q), atol=1e-7)
+    h = b.compute_barrier(make(q))
+    assert np.all(h > 0)
+    qo = q.copy()
+    qo[2] = 3.5  # beyond the elbow's usable +-pi
+    assert b.compute_barrier(make(qo))[2] < 0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_goal_gradient_matches_finite_differences(seed):
+    rng = np.random.default_rng(seed)
+    q = Q_HOME + rng.uniform(-0.8, 0.8, 6)
+    goal = rng.uniform(-0.8, 0.8, 3)
+
+    def make(qq):
+        return ur10e_state(qq, goal_pos=goal)
+
+    b = GoalBarrier(xi_p=5.0)
+    np.testing.assert_allclose(b.compute_jacobian(make(q)), numeric_dhdq(b, make, q),
+                               rtol=1e-6, atol=1e-6)
+    assert b.compute_barrier(make(q))[0] <= 0.0
+
+
+@pytest.mark.parametrize("barrier", [ObstacleBarrier(alpha=2.0), GoalBarrier(alpha=0.5),
+                                     JointLimitBarrier(UR10E_Q_MIN, UR10E_Q_MAX, alpha=3.0)],
+                         ids=lambda b: b.name)
+def test_fused_rows_equal_generic_rows(barrier):
+    """Each barrier's fast ``write_rows`` equals the base-class rows built from its parts."""
+    s = ur10e_state(Q_HOME + 0.3, obstacle_pos=(0.3, 0.2, 0.6), obstacle_vel=(0.1, -0.2, 0.3))
+    m = barrier.n_rows(s)
+    G = np.zeros((m, 6))
+    h = np.zeros(m)
+    hv = barrier.write_rows(s, G, h)
+    np.testing.assert_allclose(G, -barrier.compute_jacobian(s), atol=1e-14)
+    np.testing.assert_allclose(h, barrier.compute_time_derivative(s)
+                               + barrier.alpha * barrier.compute_barrier(s), atol=1e-13)
+    np.testing.assert_allclose(hv, barrier.compute_barrier(s), atol=1e-14)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_repulsive_force_is_minus_gradient_and_points_away(seed):
+    rng = np.random.default_rng(seed)
+    p_obs = rng.uniform(-1, 1, 3)
+    direction = rng.normal(size=3)
+    p = p_obs + direction / np.linalg.norm(direction) * rng.uniform(0.1, 0.45)
+    K, Ds = 0.3, 0.5
+    F = repulsive_force(p, p_obs, K, Ds)
+    num = np.array([(repulsive_potential(p + H * e, p_obs, K, Ds)
+                     - repulsive_potential(p - H * e, p_obs, K, Ds)) / (2 * H) for e in np.eye(3)])
+    np.testing.assert_allclose(F, -num, rtol=1e-5, atol=1e-8)
+    assert F @ (p - p_obs) > 0  # away from the obstacle (the paper's sign is a typo)
+    d = np.linalg.norm(p - p_obs)
+    assert np.linalg.norm(F) == pytest.approx(K * (1 / d - 1 / Ds) / d**2)  # d, not d^2
+    assert not repulsive_force(p_obs + np.array([0.6, 0, 0]), p_obs, K, Ds).any()
+
+
+def test_dls_is_the_pseudo_inverse_away_from_singularities_and_bounded_at_them():
+    s = ur10e_state(Q_HOME)
+    v = np.array([0.1, -0.2, 0.05, 0.3, 0.0, -0.1])
+    np.testing.assert_allclose(dls_solve(s.J, v, 0.05, 0.05), np.linalg.solve(s.J, v), atol=1e-12)
+    q_sing = np.array([0.0, -1.2, 0.0, -1.9, -1.57, 0.0])  # elbow stretched: singular
+    Js = ur10e_state(q_sing).J
+    assert np.linalg.svd(Js, compute_uv=False)[-1] < 1e-9
+    x = dls_solve(Js, v, 0.05, 0.05)
+    assert np.isfinite(x).all() and np.linalg.norm(x) < np.linalg.norm(v) / 0.05 * 2

@@ -1,0 +1,62 @@
+"""Without the tank the variable admittance is not passive; with it, it is.
+
+The tool is held by a human's hand (a spring-damper, fixed hand) and the admittance mass is
+modulated at twice the natural frequency of the coupled system (parametric resonance): the
+classic non-passive variable admittance. Energy balance of the human's spring-damper
+``F_e = -K x - D_h v`` (force on the robot) gives
+
+    E_human(t) - E_human(0) = -int F_e . v dt - int D_h v^2 dt   <=   -(T(t) - T0)
+
+so while the tank holds ``T >= eps`` the human can never receive more than ``T0 - eps`` (plus
+what was stored in the spring at the start). Without the tank (``use_tank=False``) the same
+controller keeps pumping energy into the human: the accounted tank goes far below 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from test_filter_kinematics import DT, WIDE, cartesian_state
+
+from filters import FilterConfig, SafetyFilter, SinusoidalGains
+
+K_H, D_H = 200.0, 0.5  # [N/m], [N s/m] the human's arm
+M0 = np.array([0.75, 0.75, 0.75, 0.25, 0.25, 0.25])
+D0 = np.array([0.05, 0.05, 0.05, 0.025, 0.025, 0.025])
+OMEGA = math.sqrt(K_H / M0[0])  # natural frequency of the coupled system [rad/s]
+
+
+def run(use_tank: bool, seconds: float = 6.0):
+    sched = SinusoidalGains(M0, D0, M_amplitude=0.8, frequency=2.0 * OMEGA / (2.0 * math.pi))
+    cfg = FilterConfig(gain_schedule=sched, use_tank=use_tank, K_rep=0.0, T0=1.0, **WIDE)
+    f = SafetyFilter(cfg, solver="daqp")
+    x = np.zeros(6)
+    x[0] = 0.05  # tool 5 cm off the hand
+    v = np.zeros(6)
+    E0 = 0.5 * K_H * x[0] ** 2
+    E_human, T = [], []
+    for k in range(int(seconds / DT)):
+        F = np.zeros(6)
+        F[:3] = -K_H * x[:3] - D_H * v[:3]
+        u = f.step(cartesian_state(x, wrench=F, t=k * DT), np.zeros(6))
+        x = x + DT * u
+        v = u
+        E_human.append(0.5 * K_H * float(x[:3] @ x[:3]))
+        T.append(f.tank_energy)
+    return np.array(E_human), np.array(T), E0, cfg
+
+
+def test_without_the_tank_the_variable_admittance_pumps_energy_into_the_human():
+    E_human, T, E0, cfg = run(use_tank=False)
+    assert T.min() < -5.0 * cfg.T0  # the robot gave out far more energy than it ever had
+    # the human got well beyond the passive bound (growth stops only at the joint speed limits)
+    assert E_human.max() > 1.5 * (E0 + cfg.T0 - cfg.eps)
+
+
+def test_with_the_tank_the_same_controller_is_passive():
+    E_human, T, E0, cfg = run(use_tank=True)
+    assert T.min() >= cfg.eps - 1e-9
+    # what the human received is bounded by the tank's initial energy (first-order discrete
+    # integration of the spring energy: a small margin)
+    assert E_human.max() <= E0 + cfg.T0 - cfg.eps + 0.05
