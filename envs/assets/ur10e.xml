@@ -11,7 +11,10 @@
   Geometry: capsules and cylinders sized like the real links, in UR's colours. The capsules named
   *_capsule are the ones the obstacle distance is computed on (envs/collab_ur10e.py).
   Low-level control: velocity servos (kv) with the real torque limits (forcerange), gravity
-  compensation on every moving body, implicitfast integration (stable stiff servos).
+  compensation on every moving body, implicitfast integration (stable stiff servos), and rotor
+  inertia (armature). MuJoCo's implicit integration ignores the force clamp, so a saturated servo
+  is integrated explicitly: kv dt / M_ii stays below 0.75 for the smallest joint inertia M_ii
+  (tracking time constant M_ii / kv = 3-17 ms), which keeps saturated servos stable too.
   Collisions: robot links (from the upper arm on) against the table only; obstacle, hand and
   goal are markers without collision (the obstacle distance is computed geometrically).
 -->
@@ -28,7 +31,7 @@
 
   <default>
     <default class="ur10e">
-      <joint axis="0 0 1" range="-6.283185307179586 6.283185307179586" armature="0.1"/>
+      <joint axis="0 0 1" range="-6.283185307179586 6.283185307179586" armature="0.5"/>
       <geom contype="1" conaffinity="0" condim="3" friction="0.6 0.005 0.0001" density="0"/>
       <default class="blue">
         <geom rgba="0.49 0.678 0.8 1"/>
@@ -68,7 +71,7 @@
 
     <body name="shoulder_link" childclass="ur10e" gravcomp="1">
       <inertial pos="0 0 0.13" mass="7.369" diaginertia="0.0356 0.0356 0.0207"/>
-      <joint name="shoulder_pan_joint" armature="1.0"/>
+      <joint name="shoulder_pan_joint" armature="2.0"/>
       <geom name="shoulder_geom" class="nocoll" type="cylinder" size="0.075 0.06" pos="0 0 0.12"
             rgba="0.49 0.678 0.8 1"/>
       <geom name="shoulder_cap" class="nocoll" type="cylinder" size="0.077 0.01" pos="0 0 0.095"
@@ -77,7 +80,7 @@
       <body name="upper_arm_link" pos="0 0 0.1807" quat="0.7071067811865476 0.7071067811865476 0 0"
             gravcomp="1">
         <inertial pos="-0.3064 0 0.176" mass="13.051" diaginertia="0.045 0.42 0.42"/>
-        <joint name="shoulder_lift_joint" armature="1.0"/>
+        <joint name="shoulder_lift_joint" armature="2.0"/>
         <geom name="shoulder_lift_housing" class="blue" type="cylinder" fromto="0 0 -0.07 0 0 0.235"
               size="0.077"/>
         <geom name="upper_arm_capsule" class="grey" type="capsule"
@@ -87,7 +90,7 @@
 
         <body name="forearm_link" pos="-0.6127 0 0" gravcomp="1">
           <inertial pos="-0.2858 0 0.04" mass="3.989" diaginertia="0.01 0.11 0.11"/>
-          <joint name="elbow_joint" range="-3.141592653589793 3.141592653589793" armature="0.5"/>
+          <joint name="elbow_joint" range="-3.141592653589793 3.141592653589793" armature="1.0"/>
           <geom name="forearm_capsule" class="grey" type="capsule"
                 fromto="-0.05 0 0.04 -0.53 0 0.04" size="0.05"/>
 
@@ -145,17 +148,17 @@
   </worldbody>
 
   <actuator>
-    <velocity name="shoulder_pan" joint="shoulder_pan_joint" kv="2000" forcerange="-330 330"
+    <velocity name="shoulder_pan" joint="shoulder_pan_joint" kv="900" forcerange="-330 330"
               ctrlrange="-2.0943951023931953 2.0943951023931953"/>
-    <velocity name="shoulder_lift" joint="shoulder_lift_joint" kv="2000" forcerange="-330 330"
+    <velocity name="shoulder_lift" joint="shoulder_lift_joint" kv="1400" forcerange="-330 330"
               ctrlrange="-2.0943951023931953 2.0943951023931953"/>
     <velocity name="elbow" joint="elbow_joint" kv="1000" forcerange="-150 150"
               ctrlrange="-3.141592653589793 3.141592653589793"/>
-    <velocity name="wrist_1" joint="wrist_1_joint" kv="200" forcerange="-56 56"
+    <velocity name="wrist_1" joint="wrist_1_joint" kv="150" forcerange="-56 56"
               ctrlrange="-3.141592653589793 3.141592653589793"/>
-    <velocity name="wrist_2" joint="wrist_2_joint" kv="200" forcerange="-56 56"
+    <velocity name="wrist_2" joint="wrist_2_joint" kv="150" forcerange="-56 56"
               ctrlrange="-3.141592653589793 3.141592653589793"/>
-    <velocity name="wrist_3" joint="wrist_3_joint" kv="200" forcerange="-56 56"
+    <velocity name="wrist_3" joint="wrist_3_joint" kv="150" forcerange="-56 56"
               ctrlrange="-3.141592653589793 3.141592653589793"/>
   </actuator>
 
