@@ -218,8 +218,8 @@ class SafetyFilter:
         """``(F for the admittance, F for the tank, dropout)`` (see the module docstring)."""
         F = np.asarray(state.wrench, dtype=float)
         if math.isfinite(F.sum()):
-            self._wrench_last = F.copy()
-            return F, F, False
+            self._wrench_last = F_own = F.copy()  # the record's arrays may be reused buffers
+            return F_own, F_own, False
         bad = ~np.isfinite(F)
         F_tank = np.where(bad, self._wrench_last, F)
         self._wrench_last = F_tank

@@ -49,6 +49,7 @@ def test_recorded_problems_cover_active_rows():
     assert active["obstacle"] > 10 and active["slack"] > 0
 
 
+@pytest.mark.filterwarnings("ignore:Converted matrix")  # clarabel wants sparse input
 @pytest.mark.parametrize("solver", ["piqp", "daqp", "quadprog", "proxqp", "clarabel"])
 def test_solvers_agree_within_residual_tolerance(solver):
     if solver not in qpsolvers.available_solvers:

@@ -1,0 +1,210 @@
+"""Gymnasium wrapper: any policy's action is the nominal command; the filter's output is what
+reaches the robot.
+
+```python
+import gymnasium as gym
+import envs
+from filters import TankCBFSafetyFilter
+
+env = TankCBFSafetyFilter(gym.make("CollabUR10e-v0"))
+obs, info = env.reset(seed=0)
+obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+info["tank_energy"], info["cbf"]["obstacle"], info["cost"]
+```
+
+Each step: the action (the normalised nominal joint velocity, ``Box(-1, 1, (6,))``) is
+validated (NaN/inf, shape or dtype: ``ValueError`` and nothing changes; outside the box: clipped
+and counted), ``q_dot_nominal = action * env.unwrapped.qd_max``, ``q_dot_safe =
+filter.step(state, q_dot_nominal)`` on the record ``env.unwrapped.robot_state()`` and
+``q_dot_safe / qd_max`` goes to the wrapped environment. The state record is read once per step,
+after ``reset()`` and after each ``step()``: it describes the state the next command acts on
+(docs/ARCHITECTURE.md), and it also gives the barrier values reported for the new state.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from .config import FilterConfig
+from .core import SafetyFilter
+from .exceptions import FilterConfigError
+
+__all__ = ["TankCBFSafetyFilter"]
+
+
+class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Tank-plus-CBF safety filter around an environment that provides the state record.
+
+    Args:
+        env: an environment whose ``unwrapped`` has ``robot_state()`` (the record of
+            docs/ARCHITECTURE.md), ``qd_max`` (n,) [rad/s] and ``dt`` [s], and whose action space is
+            ``Box(-1, 1, (n,))`` (normalised joint velocity), e.g. ``CollabUR10e-v0``.
+        config: the :class:`~filters.config.FilterConfig`; default: the paper's values with the
+            environment's ``dt`` and ``qd_max``. Its ``dt`` must equal the environment's, its
+            speed limits must not exceed the environment's.
+        include_tank_in_obs: append the tank energy T [J] to the observation (the observation
+            space gets one more entry, bounds ``[eps, T_max]``, or ``[-inf, T_max]`` without the
+            tank), so a policy can learn to use it.
+        timing: put ``solve_time_s`` and ``step_time_s`` (wall clock, [s]) in ``info``. Off by
+            default: Gymnasium's ``check_env`` compares the ``info`` of two seeded runs exactly.
+            The last figures are always on ``wrapper.filter.last_report``.
+
+    ``info`` of ``step()`` (the wrapped env's keys, plus; barrier values describe the state after
+    the step, the command keys the step itself):
+
+    ============================  =============================================================
+    ``tank_energy``               T [J] after the step
+    ``cbf``                       dict name -> h: ``obstacle``, ``joint_limits`` (smallest over
+                                  rows), ``goal``, ``tank`` (T - eps)
+    ``violation``                 dict name -> bool: ``obstacle`` (distance < D_min),
+                                  ``collision``, ``joint_limits``, ``tank`` (T < eps)
+    ``cost``                      1.0 if the environment's cost or any violation, else 0.0
+    ``obstacle_distance``         [m] smallest over robot points (the env's value if it has one)
+    ``ee_force``                  (6,) [N; N m] world-frame wrench (the env's value if it has one)
+    ``slack``                     dict name -> largest slack of the QP's row family
+    ``qp_status``                 ``"solved"`` or the fault; ``qp_fallback``: zero velocity sent
+    ``qp_failures``               faults since reset
+    ``q_dot_nominal``,            (n,) [rad/s] the policy's command, the QP's reference
+    ``q_dot_ref``                 (nominal + admittance)
+    ``q_dot_safe``                (n,) [rad/s] what was sent
+    ``correction_norm``           ``||q_dot_safe - q_dot_nominal||`` [rad/s]
+    ``intervened``                the correction exceeds ``config.intervention_tol``
+    ``passivity_active``          the passivity row was binding
+    ``wrench_dropout``            the F/T sample had non-finite entries
+    ``action_clipped``,           the policy's action was outside the box (clipped); count in
+    ``n_action_clipped``          this episode
+    ``solve_time_s``,             only with ``timing=True``
+    ``step_time_s``
+    ============================  =============================================================
+    """
+
+    def __init__(self, env: gym.Env, config: FilterConfig | None = None, *,
+                 include_tank_in_obs: bool = False, timing: bool = False):
+        gym.utils.RecordConstructorArgs.__init__(self, config=config,
+                                                 include_tank_in_obs=include_tank_in_obs,
+                                                 timing=timing)
+        gym.Wrapper.__init__(self, env)
+        base = env.unwrapped
+        if not callable(getattr(base, "robot_state", None)) or not hasattr(base, "qd_max"):
+            raise TypeError(f"{type(base).__name__} provides no robot_state() and qd_max: "
+                            "TankCBFSafetyFilter needs the state record of docs/ARCHITECTURE.md")
+        qd_max = np.asarray(base.qd_max, dtype=np.float64).copy()
+        space = env.action_space
+        if not (isinstance(space, gym.spaces.Box) and space.shape == qd_max.shape
+                and np.all(space.low == -1.0) and np.all(space.high == 1.0)):
+            raise ValueError(f"TankCBFSafetyFilter needs an action space Box(-1, 1, "
+                             f"{qd_max.shape}) (normalised joint velocity), got {space}")
+        dt = float(base.dt)
+        if config is None:
+            config = FilterConfig(dt=dt, qd_max=tuple(qd_max))
+        if not math.isclose(config.dt, dt, rel_tol=1e-9):
+            raise FilterConfigError(f"FilterConfig.dt = {config.dt!r}: differs from the "
+                                    f"environment's dt = {dt!r}")
+        if len(config.qd_max) != qd_max.shape[0] or np.any(np.array(config.qd_max) > qd_max):
+            raise FilterConfigError(f"FilterConfig.qd_max = {config.qd_max!r}: must not exceed "
+                                    f"the environment's qd_max = {tuple(qd_max)}")
+        self.filter = SafetyFilter(config)
+        self.qd_max = qd_max
+        self.include_tank_in_obs = bool(include_tank_in_obs)
+        self.timing = bool(timing)
+        if self.include_tank_in_obs:
+            obs_space = env.observation_space
+            if not (isinstance(obs_space, gym.spaces.Box) and len(obs_space.shape) == 1):
+                raise ValueError("include_tank_in_obs needs a flat Box observation space, got "
+                                 f"{obs_space}")
+            low = config.eps if config.use_tank else -np.inf
+            self.observation_space = gym.spaces.Box(
+                low=np.append(obs_space.low, low).astype(obs_space.dtype),
+                high=np.append(obs_space.high, config.T_max).astype(obs_space.dtype),
+                dtype=obs_space.dtype)
+        self._state = None
+        self._n_clipped = 0
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.filter.reset()
+        self._n_clipped = 0
+        self._state = self.env.unwrapped.robot_state()
+        self._add_state_info(info)
+        return self._observation(obs), info
+
+    def step(self, action):
+        a = self._validate(action)  # raises before anything changes
+        if self._state is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        clipped = bool(np.any(np.abs(a) > 1.0))
+        if clipped:
+            a = np.minimum(np.maximum(a, -1.0), 1.0)
+            self._n_clipped += 1
+        q_dot_nominal = a * self.qd_max
+        q_dot_safe = self.filter.step(self._state, q_dot_nominal)
+        report = self.filter.last_report
+        obs, reward, terminated, truncated, info = self.env.step(q_dot_safe / self.qd_max)
+        self._state = self.env.unwrapped.robot_state()
+        env_cost = float(info.get("cost", 0.0))
+        self._add_state_info(info)
+        info["cost"] = max(env_cost, info["cost"])
+        info["slack"] = report.slack
+        info["qp_status"] = report.qp_status
+        info["qp_fallback"] = report.fallback
+        info["qp_failures"] = report.n_qp_failures
+        info["q_dot_nominal"] = report.q_dot_nominal
+        info["q_dot_ref"] = report.q_dot_ref
+        info["q_dot_safe"] = q_dot_safe
+        info["correction_norm"] = report.correction_norm
+        info["intervened"] = report.intervened
+        info["passivity_active"] = report.passivity_active
+        info["wrench_dropout"] = report.wrench_dropout
+        info["action_clipped"] = clipped
+        info["n_action_clipped"] = self._n_clipped
+        if self.timing:
+            info["solve_time_s"] = report.solve_time_s
+            info["step_time_s"] = report.step_time_s
+        return self._observation(obs), reward, terminated, truncated, info
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def tank_energy(self) -> float:
+        """Current tank energy T [J]."""
+        return self.filter.tank_energy
+
+    def _validate(self, action) -> np.ndarray:
+        try:
+            a = np.asarray(action)
+        except Exception as exc:  # noqa: BLE001 - e.g. ragged sequences
+            raise ValueError(f"action must be a numeric array of shape {self.qd_max.shape}: "
+                             f"{exc}") from exc
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"action must be a real numeric array, got dtype {a.dtype}")
+        if a.shape != self.qd_max.shape:
+            raise ValueError(f"action must have shape {self.qd_max.shape}, got shape {a.shape}")
+        a = a.astype(np.float64)
+        if not np.isfinite(a).all():
+            bad = np.flatnonzero(~np.isfinite(a)).tolist()
+            raise ValueError(f"action has non-finite entries (NaN or inf) at indices {bad}: {a}")
+        return a
+
+    def _add_state_info(self, info: dict[str, Any]) -> None:
+        cbf, violation, cost, dist = self.filter.evaluate(self._state)
+        info["tank_energy"] = self.filter.tank_energy
+        info["cbf"] = cbf
+        info["violation"] = violation
+        info["cost"] = cost
+        info.setdefault("obstacle_distance", dist)
+        if "ee_force" not in info:
+            info["ee_force"] = np.array(self._state.wrench, dtype=np.float64)
+
+    def _observation(self, obs):
+        if not self.include_tank_in_obs:
+            return obs
+        return np.append(obs, self.filter.tank_energy).astype(obs.dtype, copy=False)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_state"] = None  # views into the environment's buffers: reset() after loading
+        return state
