@@ -14,7 +14,14 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from envs.collab_ur10e import DEFAULT_XML, OBS_SLICES, POINT_GEOMS, CollabUR10eEnv, RobotState
+from envs.collab_ur10e import (
+    DEFAULT_XML,
+    OBS_HIGH,
+    OBS_SLICES,
+    POINT_GEOMS,
+    CollabUR10eEnv,
+    RobotState,
+)
 from envs.human import (
     HandWaypoints,
     IntentPath,
@@ -34,6 +41,7 @@ __all__ = [
     "CollabUR10eEnv",
     "RobotState",
     "OBS_SLICES",
+    "OBS_HIGH",
     "POINT_GEOMS",
     "DEFAULT_XML",
     "JOINT_NAMES",

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, replace
 from os import path
@@ -15,7 +14,7 @@ from gymnasium import spaces, utils
 from envs.kinematics import JOINT_NAMES, QD_MAX
 from envs.scenarios import Scenario, make_scenario
 
-__all__ = ["CollabUR10eEnv", "RobotState", "OBS_SLICES", "POINT_GEOMS", "DEFAULT_XML"]
+__all__ = ["CollabUR10eEnv", "RobotState", "OBS_SLICES", "OBS_HIGH", "POINT_GEOMS", "DEFAULT_XML"]
 
 DEFAULT_XML = path.join(path.dirname(__file__), "assets", "ur10e.xml")
 
@@ -29,6 +28,19 @@ OBS_SLICES: dict[str, slice] = {
     "wrench": slice(24, 30),
 }
 OBS_DIM = 30
+# Finite bounds of the observation (Gymnasium's checker warns on infinite ones); the observation
+# is clipped to them, which only matters for a diverged state or a sensor overload (the record
+# keeps the raw values).
+OBS_HIGH = np.concatenate([
+    np.full(6, 3 * np.pi),  # q [rad] (joint ranges +-2 pi, elbow +-pi)
+    np.full(6, 10.0),  # qd [rad/s] (speed limits 2.1 / 3.1 rad/s)
+    np.full(3, 3.0),  # p [m] (reach 1.3 m)
+    np.full(3, 10.0),  # goal - p [m]
+    np.full(3, 10.0),  # obstacle - p [m]
+    np.full(3, 10.0),  # obstacle velocity [m/s]
+    np.full(3, 2000.0),  # force [N]
+    np.full(3, 300.0),  # torque [N m]
+])
 
 # The capsules the obstacle distance is computed on (rows 1.. of RobotState.points), in order.
 POINT_GEOMS = (
@@ -121,17 +133,18 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
     ``ValueError`` and leave the state untouched. Joints in order: ``JOINT_NAMES``.
 
     ## Observation Space
-    ``Box(-inf, inf, (30,), float64)``, slices in ``envs.OBS_SLICES``:
+    ``Box(-OBS_HIGH, OBS_HIGH, (30,), float64)``, slices in ``envs.OBS_SLICES``; the bounds are
+    far beyond normal values (the observation is clipped to them: a diverged state, an overload):
 
-    | index | observation | unit |
-    |-------|-------------|------|
-    | 0:6   | joint positions q | rad |
-    | 6:12  | joint velocities qd | rad/s |
-    | 12:15 | TCP position p (world) | m |
-    | 15:18 | goal - p | m |
-    | 18:21 | obstacle centre - p | m |
-    | 21:24 | obstacle velocity | m/s |
-    | 24:30 | F/T wrench, world frame [force; torque about TCP], 0 if dropped out | N, N m |
+    | index | observation | unit | bound |
+    |-------|-------------|------|-------|
+    | 0:6   | joint positions q | rad | 3 pi |
+    | 6:12  | joint velocities qd | rad/s | 10 |
+    | 12:15 | TCP position p (world) | m | 3 |
+    | 15:18 | goal - p | m | 10 |
+    | 18:21 | obstacle centre - p | m | 10 |
+    | 21:24 | obstacle velocity | m/s | 10 |
+    | 24:30 | F/T wrench, world [force; torque about TCP], 0 if dropped out | N, N m | 2000, 300 |
 
     ## Rewards
     ``reward = reward_dist + reward_ctrl + reward_success`` (each term in ``info``):
@@ -314,7 +327,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._bind_views()
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float64)
+        self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float64)
+        self._obs_high, self._obs_low = OBS_HIGH.copy(), -OBS_HIGH
 
         self.scenario: Scenario | None = None
         self._ft_rng = np.random.default_rng(0)
@@ -484,7 +498,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         if a.shape != (6,):
             raise ValueError(f"action must have shape (6,), got shape {a.shape}")
         a = a.astype(np.float64)
-        if not math.isfinite(a @ a) and not np.isfinite(a).all():  # a @ a may only overflow
+        if not np.isfinite(a).all():
             bad = np.flatnonzero(~np.isfinite(a)).tolist()
             raise ValueError(f"action has non-finite entries (NaN or inf) at indices {bad}: {a}")
         return a
@@ -612,7 +626,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         obs = self._obsbuf
         w = self._wrench
         obs[24:30] = w if np.isfinite(w).all() else np.nan_to_num(w, nan=0.0)
-        return obs.copy()
+        out = np.minimum(obs, self._obs_high)
+        return np.maximum(out, self._obs_low, out=out)
 
     def _info(self, is_success, reward_dist, reward_ctrl, reward_success, dist=None) -> dict:
         if dist is None:
