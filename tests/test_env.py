@@ -310,7 +310,7 @@ def test_scenario_object_and_bad_arguments():
     assert env.unwrapped.scenario.name == "paper_obstacle"
     with pytest.raises(ValueError, match="unknown scenario"):
         gym.make("CollabUR10e-v0", scenario="nope")
-    with pytest.raises(ValueError, match="render_mode"):
+    with pytest.raises(ValueError, match="render_mode"), pytest.warns(UserWarning):
         gym.make("CollabUR10e-v0", render_mode="ascii")
     with pytest.raises(ValueError, match="frame_skip"):
         gym.make("CollabUR10e-v0", frame_skip=0)
@@ -353,3 +353,15 @@ def test_render_rgb_array_offscreen_and_close():
     env.close()
     assert env.unwrapped._renderer is None
     env.close()  # twice is fine
+
+
+def test_demo_and_speed_scripts_run(capsys):
+    from scripts import demo, env_speed
+
+    info = demo.run("paper_obstacle", seed=0, seconds=0.2)
+    assert "distance_to_goal" in info
+    out = capsys.readouterr().out
+    assert "scenario 'paper_obstacle'" in out and "end: time limit" in out
+    r = env_speed.measure(steps=200)
+    assert set(r) == {"mj_step", "env_step_raw", "env_step_wrapped", "robot_state"}
+    assert all(0 < v < 1e-2 for v in r.values())
