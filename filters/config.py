@@ -155,7 +155,7 @@ class FilterConfig:
                 raise _err(name, v, "must be a finite number >= 0")
 
         for name in ("dt", "xi_s", "xi_l", "xi_p", "alpha_obstacle", "alpha_joint_limits",
-                     "alpha_goal", "D_star", "eps", "residual_tol"):
+                     "alpha_goal", "D_star", "eps", "residual_tol", "W_max"):
             positive(name)
         for name in ("D_min", "K_rep", "kappa", "dls_threshold", "dls_damping",
                      "intervention_tol"):
@@ -164,8 +164,8 @@ class FilterConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                 raise _err(name, v, "must be a finite number")
-        if not self.W_max >= 1.0 or not math.isfinite(self.W_max):
-            raise _err("W_max", self.W_max, "must be a finite number >= 1")
+        if self.W_max < 1.0:
+            raise _err("W_max", self.W_max, "must be >= 1 (W = 1 in free motion)")
         if self.T0 < self.eps:
             raise _err("T0", self.T0,
                        f"must be >= eps = {self.eps} (the tank starts above its floor)")

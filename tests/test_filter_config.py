@@ -47,6 +47,7 @@ def test_paper_defaults():
     ({"q_min": (1.0,) * 6, "q_max": (0.0,) * 6}, "q_min"),
     ({"residual_tol": 0.0}, "residual_tol"),
     ({"W_max": 0.5}, "W_max"),
+    ({"W_max": "big"}, "W_max"),
     ({"gain_schedule": 3.0}, "gain_schedule"),
     ({"goal_task": "yes"}, "goal_task"),
     ({"solver_options": {"no_such_option": 1}}, "solver_options"),
