@@ -20,17 +20,22 @@ key                               over the inner steps
 ``slack``                         per row, max (worst)
 ``violation``                     per row, any
 ``human_active``, ``action_clipped``  any
-``n_interventions``               count of inner steps with ``||q_dot_safe - q_dot_ref|| >
-                                  intervention_tol`` (the filter changed the command)
-``correction_norm_sum`` / ``_max``  sum / max of ``||q_dot_safe - q_dot_ref||`` [rad/s]
-``n_qp_failures``                 count of inner steps whose ``qp_status`` is not a success
+``n_interventions``               count of inner steps the filter changed the command: its
+                                  ``intervened`` flag (``||q_dot_safe - q_dot_nominal|| >
+                                  FilterConfig.intervention_tol``)
+``correction_norm_sum`` / ``_max``  sum / max of the filter's ``correction_norm``
+                                  (``||q_dot_safe - q_dot_nominal||``) [rad/s]
+``n_qp_failures``                 count of inner steps the filter fell back to zero velocity
+                                  (its ``qp_fallback`` flag)
 ``n_inner_steps``                 inner steps actually run (fewer if the episode ended)
 anything else                     the last inner step's value (``is_success``, ``q_dot_safe``,
                                   ``ee_force``, ``qp_status``, ``termination_reason``, ...)
 ================================  ==========================================================
 
 Keys the inner environment does not report (an unfiltered env has no ``tank_energy``) are not
-added, except the counters, which are then 0.
+added, except the counters, which are then 0. For a filter without ``intervened``,
+``correction_norm`` or ``qp_fallback`` in its info, they are computed from ``q_dot_safe -
+q_dot_ref`` (``intervention_tol``) and ``qp_status``.
 """
 
 from __future__ import annotations
@@ -65,8 +70,8 @@ class ActionRepeat(gym.Wrapper, gym.utils.RecordConstructorArgs):
         env: the (filtered or raw) environment; its action is repeated as is, so the filter sees
             the same nominal command on every inner step and filters each one.
         repeat: inner steps per outer step (>= 1).
-        intervention_tol: a correction ``||q_dot_safe - q_dot_ref||`` above this counts as an
-            intervention [rad/s].
+        intervention_tol: only for a filter whose info has no ``intervened`` flag: a correction
+            ``||q_dot_safe - q_dot_ref||`` above this counts as an intervention [rad/s].
     """
 
     def __init__(self, env: gym.Env, repeat: int = 10, intervention_tol: float = 1e-3) -> None:
@@ -118,14 +123,23 @@ class ActionRepeat(gym.Wrapper, gym.utils.RecordConstructorArgs):
                     out[k] = {n: bool(np.any([v[n] for v in vals if n in v])) for n in names}
         costs = [float(i.get("cost", 0.0)) for i in infos]
         out["n_cost_steps"] = int(np.sum(np.asarray(costs) > 0.0))
-        corrections = [
-            float(np.linalg.norm(np.asarray(i["q_dot_safe"]) - np.asarray(i["q_dot_ref"])))
-            for i in infos
-            if "q_dot_safe" in i and "q_dot_ref" in i
-        ]
-        out["n_interventions"] = int(np.sum(np.asarray(corrections) > self.intervention_tol))
+        corrections, intervened, failed = [], [], []
+        for i in infos:
+            if "correction_norm" in i:  # the filter's own figure (vs q_dot_nominal)
+                c = float(i["correction_norm"])
+            elif "q_dot_safe" in i and "q_dot_ref" in i:
+                c = float(np.linalg.norm(np.asarray(i["q_dot_safe"]) - np.asarray(i["q_dot_ref"])))
+            else:
+                continue
+            corrections.append(c)
+            intervened.append(bool(i["intervened"]) if "intervened" in i
+                              else c > self.intervention_tol)
+        for i in infos:
+            failed.append(bool(i["qp_fallback"]) if "qp_fallback" in i
+                          else qp_failed(i.get("qp_status")))
+        out["n_interventions"] = int(np.sum(intervened))
         out["correction_norm_sum"] = float(np.sum(corrections)) if corrections else 0.0
         out["correction_norm_max"] = float(np.max(corrections)) if corrections else 0.0
-        out["n_qp_failures"] = int(sum(qp_failed(i.get("qp_status")) for i in infos))
+        out["n_qp_failures"] = int(np.sum(failed))
         out["n_inner_steps"] = len(infos)
         return out
