@@ -1,0 +1,122 @@
+"""The evaluation's numbers against a hand count made by stepping the 500 Hz env directly."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs  # noqa: F401
+from agents import EnvConfig, evaluate, make_env, make_policy, summarize
+from agents.evaluation import format_table
+from filters import TankCBFSafetyFilter
+from scripts import evaluate as evaluate_script
+
+REPEAT = 10
+MAX_INNER = 600  # 1.2 s episodes
+
+
+def _hand_count(policy_name: str, seed: int, use_filter: bool) -> dict:
+    """Step the raw (filtered) env at 500 Hz myself; the policy acts every REPEAT steps."""
+    env = gym.make("CollabUR10e-v0", scenario="default", max_episode_steps=MAX_INNER)
+    if use_filter:
+        env = TankCBFSafetyFilter(env)
+    policy = make_policy(policy_name, env=env, seed=seed)
+    policy.reset(seed)
+    obs, _ = env.reset(seed=seed)
+    ret, k, cost_steps, dists, tanks, corr, qp_fail, interventions = 0.0, 0, 0, [], [], [], 0, 0
+    done = False
+    action = None
+    while not done:
+        if k % REPEAT == 0:
+            action, _ = policy.predict(obs)
+        obs, r, term, trunc, info = env.step(action)
+        done = term or trunc
+        k += 1
+        ret += r
+        cost_steps += info["cost"] > 0
+        dists.append(info["obstacle_distance"])
+        if use_filter:
+            tanks.append(info["tank_energy"])
+            corr.append(info["correction_norm"])
+            interventions += info["intervened"]
+            qp_fail += info["qp_status"] != "solved"
+    env.close()
+    corr = np.asarray(corr)
+    return {
+        "return": ret, "inner_steps": k, "length": math.ceil(k / REPEAT),
+        "violation_steps": int(cost_steps), "min_obstacle_distance": min(dists),
+        "success": bool(info["is_success"]),
+        "tank_energy_min": min(tanks) if tanks else math.nan,
+        "tank_energy_mean": float(np.mean(tanks)) if tanks else math.nan,
+        "intervention_rate": interventions / k,
+        "mean_correction_norm": float(np.mean(corr)) if use_filter else 0.0,
+        "qp_failures": qp_fail,
+    }
+
+
+@pytest.mark.parametrize(("policy_name", "use_filter"),
+                         [("chase_obstacle", True), ("chase_obstacle", False),
+                          ("goal_p", True)])
+def test_evaluation_matches_a_hand_count(policy_name, use_filter):
+    seed = 3
+    hand = _hand_count(policy_name, seed, use_filter)
+    config = EnvConfig(use_filter=use_filter, action_repeat=REPEAT,
+                       env_kwargs={"max_episode_steps": MAX_INNER})
+    env = make_env(config, monitor=False)
+    records, _ = evaluate(make_policy(policy_name, env=env, seed=seed), env, 1, seed=seed)
+    env.close()
+    rec = records[0]
+    for key, value in hand.items():
+        if isinstance(value, float) and math.isnan(value):
+            assert math.isnan(rec[key]), key
+        else:
+            assert rec[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    if policy_name == "chase_obstacle" and not use_filter:
+        assert hand["violation_steps"] > 0  # the adversary does hit the safety distance
+
+
+def test_summary_aggregates_episodes():
+    recs = [
+        {"return": 1.0, "length": 10, "inner_steps": 100, "success": True, "violation_steps": 0,
+         "violation": False, "min_obstacle_distance": 0.4, "tank_energy_min": 0.5,
+         "tank_energy_mean": 1.0, "intervention_rate": 0.1, "mean_correction_norm": 0.2,
+         "qp_failures": 0, "action_clipped": 0},
+        {"return": 3.0, "length": 5, "inner_steps": 50, "success": False, "violation_steps": 7,
+         "violation": True, "min_obstacle_distance": 0.1, "tank_energy_min": 0.3,
+         "tank_energy_mean": 0.4, "intervention_rate": 0.4, "mean_correction_norm": 0.5,
+         "qp_failures": 2, "action_clipped": 1},
+    ]
+    s = summarize(recs)
+    assert s["success_rate"] == 0.5 and s["return_mean"] == 2.0 and s["length_mean"] == 7.5
+    assert s["violation_steps_total"] == 7 and s["episodes_with_violation"] == 1
+    assert s["min_obstacle_distance"] == 0.1 and s["tank_energy_min"] == 0.3
+    assert s["tank_energy_mean"] == pytest.approx((100 * 1.0 + 50 * 0.4) / 150)
+    assert s["intervention_rate"] == pytest.approx((10 + 20) / 150)
+    assert s["qp_failures_total"] == 2
+    table = format_table({"a": s})
+    assert "success rate" in table and "0.50" in table
+    with pytest.raises(ValueError, match="no episode records"):
+        summarize([])
+
+
+def test_evaluate_script_for_a_scripted_policy(tmp_path, capsys):
+    report = evaluate_script.main([
+        "--policy", "chase_obstacle", "--filter", "both", "--episodes", "2", "--seed", "7",
+        "--max-steps", "30", "--out", str(tmp_path)])
+    printed = capsys.readouterr().out
+    assert "violation steps" in printed and "filter_on" in printed
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary == json.loads(json.dumps(report))
+    on, off = (summary["runs"][k]["summary"] for k in ("filter_on", "filter_off"))
+    assert on["length_mean"] == off["length_mean"] == 30
+    assert on["violation_steps_total"] <= off["violation_steps_total"]
+    with (tmp_path / "episodes.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [r["run"] for r in rows] == ["filter_on"] * 2 + ["filter_off"] * 2
+    assert [int(r["seed"]) for r in rows] == [7, 8, 7, 8]
+    assert (tmp_path / "eval_filter_on.png").exists()

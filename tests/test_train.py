@@ -1,0 +1,100 @@
+"""Tiny SAC and PPO runs under the filter: train, save, reload, evaluate (SB3's test_run habit)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from agents import EnvConfig, load_run_config, make_env  # noqa: E402
+from agents.training import load_model  # noqa: E402
+from scripts import evaluate as evaluate_script  # noqa: E402
+from scripts import train as train_script  # noqa: E402
+
+# short episodes (100 filter steps = 10 policy steps) so a few hundred steps finish episodes
+ENV_KWARGS = '{"max_episode_steps": 100}'
+TINY = {
+    "sac": {"learning_starts": 50, "batch_size": 32, "buffer_size": 1000,
+            "policy_kwargs": {"net_arch": [16, 16]}},
+    "ppo": {"n_steps": 64, "batch_size": 32, "n_epochs": 2,
+            "policy_kwargs": {"net_arch": [16, 16]}},
+}
+
+
+@pytest.mark.parametrize("algo", ["sac", "ppo"])
+def test_tiny_training_under_the_filter(algo, tmp_path):
+    out = tmp_path / algo
+    run = train_script.main([
+        "--algo", algo, "--timesteps", "200", "--seed", "0", "--out", str(out),
+        "--env-kwargs", ENV_KWARGS, "--hyperparams", json.dumps(TINY[algo]),
+        "--no-progress-bar",
+    ])
+    # saved: model, config that rebuilds the env, safety totals, TensorBoard events
+    assert (out / "model.zip").exists() and (out / "training_safety.json").exists()
+    assert list((out / "tb").rglob("events.out.tfevents.*"))
+    config = load_run_config(out)
+    assert config["algo"] == algo and config["env"]["use_filter"] is True
+    assert config["timesteps_done"] >= 200 and config["wall_time_s"] > 0
+    safety = json.loads((out / "training_safety.json").read_text())
+    assert safety == run["training_safety"]
+    assert safety["episodes"] >= 10 and safety["inner_steps_total"] >= 2000
+    assert safety["qp_failures_total"] == 0
+    assert safety["min_tank_energy"] is not None and safety["min_tank_energy"] >= 0.1 - 1e-9
+
+    # the TensorBoard log has the safety figures
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ev = EventAccumulator(str(next((out / "tb").iterdir())))
+    ev.Reload()
+    tags = set(ev.Tags()["scalars"])
+    assert {"safety/ep_cost", "safety/ep_min_tank_energy", "safety/ep_interventions",
+            "safety/violations_total"} <= tags
+
+    # reload: same actions; the env is rebuilt from the config
+    model, cfg = load_model(out / "model.zip")
+    env = make_env(EnvConfig.from_dict(cfg["env"]), monitor=False)
+    obs, _ = env.reset(seed=5)
+    a1, _ = model.predict(obs, deterministic=True)
+    model2, _ = load_model(out)
+    np.testing.assert_array_equal(a1, model2.predict(obs, deterministic=True)[0])
+    env.close()
+
+    # evaluate the saved model with and without the filter
+    eval_dir = tmp_path / f"eval_{algo}"
+    report = evaluate_script.main(["--model", str(out), "--filter", "both", "--episodes", "2",
+                                   "--out", str(eval_dir)])
+    assert set(report["runs"]) == {"filter_on", "filter_off"}
+    for label, run_report in report["runs"].items():
+        s = run_report["summary"]
+        assert s["episodes"] == 2 and s["length_mean"] == 10
+        assert (eval_dir / f"eval_{label}.png").stat().st_size > 10_000
+    assert report["runs"]["filter_off"]["summary"]["tank_energy_min"] is None
+    assert report["runs"]["filter_on"]["summary"]["tank_energy_min"] >= 0.1 - 1e-9
+    lines = (eval_dir / "episodes.csv").read_text().splitlines()
+    assert len(lines) == 1 + 4 and lines[0].startswith("run,episode,seed,return")
+
+
+def test_train_rejects_bad_arguments(tmp_path):
+    with pytest.raises(SystemExit):
+        train_script.main(["--algo", "dqn", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit):
+        train_script.main(["--hyperparams", "[1, 2]", "--out", str(tmp_path)])
+    from agents.training import train
+
+    with pytest.raises(ValueError, match="timesteps must be a positive integer"):
+        train("sac", 0, tmp_path)
+
+
+@pytest.mark.slow
+def test_tiny_training_with_subprocess_envs(tmp_path):
+    out = tmp_path / "sac2"
+    run = train_script.main([
+        "--algo", "sac", "--timesteps", "200", "--n-envs", "2", "--out", str(out),
+        "--env-kwargs", ENV_KWARGS, "--hyperparams", json.dumps(TINY["sac"]),
+        "--no-progress-bar",
+    ])
+    assert run["n_envs"] == 2 and (out / "model.zip").exists()
+    assert run["training_safety"]["episodes"] >= 10
