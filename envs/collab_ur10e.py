@@ -79,8 +79,9 @@ class RobotState:
         obstacle_pos: obstacle centre (3,) [m]. obstacle_vel: its exact velocity (3,) [m/s].
         obstacle_radius: obstacle sphere radius [m]. goal_pos: goal of the TCP (3,) [m].
         wrench: F/T reading (6,) [N; N m]: the force and torque (about the TCP) the environment
-            (operator, table) exerts on the tool, world frame, the tool's weight removed; NaN on a
-            dropped-out sample. It is the sample of the last physics step (2 ms sensor latency).
+            (operator, table) exerts on the tool, world frame, the tool's weight and inertia
+            removed; NaN on a dropped-out sample. It is the sample of the last physics step
+            (2 ms sensor latency).
     """
 
     t: float
@@ -189,6 +190,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
     | ``ft_noise_std`` | (0.0, 0.0) | F/T white noise std (force [N], torque [N m]) |
     | ``ft_bias`` | None | constant F/T bias (6,) [N, N m] |
     | ``ft_dropout`` | 0.0 | probability that a sample is lost (NaN in the record) |
+    | ``ft_compensate_inertia`` | True | remove the tool's inertial force ``m a`` (payload |
+    |  | | compensation, its moment about the TCP too); False: only its weight is removed |
     | ``xml_file`` | ``DEFAULT_XML`` | the MJCF |
 
     Noise and dropout are drawn from a generator seeded from ``np_random`` at each reset.
@@ -222,12 +225,13 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         ft_noise_std: tuple[float, float] = (0.0, 0.0),
         ft_bias: np.ndarray | None = None,
         ft_dropout: float = 0.0,
+        ft_compensate_inertia: bool = True,
         xml_file: str = DEFAULT_XML,
     ):
         utils.EzPickle.__init__(
             self, scenario, render_mode, width, height, camera, frame_skip, goal_tolerance,
             terminate_on_success, success_bonus, dist_weight, ctrl_cost_weight, safety_distance,
-            ft_noise_std, ft_bias, ft_dropout, xml_file,
+            ft_noise_std, ft_bias, ft_dropout, ft_compensate_inertia, xml_file,
         )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
@@ -264,6 +268,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._ft_std = np.repeat(noise, 3)
         self._ft_bias = bias
         self.ft_dropout = float(ft_dropout)
+        self.ft_compensate_inertia = bool(ft_compensate_inertia)
         self._ft_noisy = bool(np.any(self._ft_std > 0) or np.any(bias != 0) or ft_dropout > 0)
 
         # --- model, once -------------------------------------------------------------------
@@ -322,6 +327,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._obs_pos = np.zeros(3)
         self._goal = np.zeros(3)
         self._wrench = np.zeros(6)  # as measured (noise, NaN)
+        self._ft_acc = np.zeros(6)  # tool acceleration [rot; lin] at its CoM, world frame
+        self._gravity = m.opt.gravity.copy()  # [m/s^2]
         self._human_force = np.zeros(3)
         self._human_active = False
         self._bind_views()
@@ -589,6 +596,16 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         loc = self._ft_M @ self._v_ft - self._ft_G @ R[2]  # (6,) sensor frame, about the TCP
         w = self._wrench
         np.matmul(loc.reshape(2, 3), R.T, out=w.reshape(2, 3))  # to the world frame
+        if self.ft_compensate_inertia:
+            # Newton on the tool: F_env = (static reading) + m a_com. MuJoCo's accelerations carry
+            # -g (the world is accelerated upwards), hence a_com = acc[3:] + g. The tool's
+            # rotational inertia (~2e-4 kg m^2) is neglected.
+            acc = self._ft_acc
+            mujoco.mj_objectAcceleration(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY,
+                                         self._tool, acc, 0)
+            f_dyn = self._tool_mass * (acc[3:] + self._gravity)
+            w[:3] += f_dyn
+            w[3:] += _cross(self._v_tool_com - self._v_tcp, f_dyn)
         if self._ft_noisy:
             rng = self._ft_rng
             w += self._ft_bias + self._ft_std * rng.standard_normal(6)

@@ -123,6 +123,23 @@ def test_ft_reads_a_known_force_and_torque_in_the_world_frame():
     assert np.allclose(u.robot_state().wrench, 0.0, atol=1e-6)
 
 
+def test_ft_tool_inertia_removed_in_free_motion():
+    # jerky random motion, nobody touching the tool: the reading is the tool's inertial force
+    # unless it is compensated (the default), and then it is ~0
+    peaks = {}
+    for comp in (True, False):
+        env, u = _held_env(ft_compensate_inertia=comp)
+        rng = np.random.default_rng(0)
+        peak = 0.0
+        for k in range(1000):
+            a = rng.uniform(-1, 1, 6) if (k // 50) % 2 == 0 else np.zeros(6)
+            env.step(a.astype(np.float32))
+            peak = max(peak, float(np.linalg.norm(u.robot_state().wrench[:3])))
+        peaks[comp] = peak
+    assert peaks[False] > 5.0  # [N] m a of a 0.25 kg tool
+    assert peaks[True] < 1e-6
+
+
 def test_ft_tool_weight_removed_in_many_poses():
     rng = np.random.default_rng(1)
     for _ in range(5):
