@@ -172,7 +172,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
 
     ## Info
     ``reward_dist``, ``reward_ctrl``, ``reward_success``, ``cost``, ``obstacle_distance`` [m],
-    ``distance_to_goal`` [m], ``ee_force`` (6,) [N, N m] (the record's wrench), ``is_success``,
+    ``distance_to_goal`` [m], ``ee_force`` (6,) [N, N m] (the record's wrench; 0 on a dropped-out
+    sample, flagged by ``ft_dropout``: nothing non-finite reaches the user), ``is_success``,
     ``human_active``, ``human_force`` (3,) [N] (the force actually applied), ``action_clipped``,
     ``n_action_clipped``, and on an abnormal end ``termination_reason``.
 
@@ -658,7 +659,9 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             "cost": cost,
             "obstacle_distance": d_obs,
             "distance_to_goal": dist,
-            "ee_force": self._wrench.copy(),
+            # a dropped-out sample (NaN in the record) reaches the user as 0, flagged
+            "ee_force": np.nan_to_num(self._wrench, nan=0.0, posinf=0.0, neginf=0.0),
+            "ft_dropout": not bool(np.isfinite(self._wrench).all()),
             "is_success": bool(is_success),
             "human_active": self._human_active,
             "human_force": self._human_force.copy(),
