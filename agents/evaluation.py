@@ -228,27 +228,34 @@ def plot_run(path: str | Path, records: Sequence[dict[str, Any]], traces: Sequen
                  title="obstacle distance (worst per policy step)")
     ax[0, 0].legend(loc="upper right")
     has_tank = any(np.any(np.isfinite(tr["tank_energy"])) for tr in traces)
-    if has_tank:
-        ax[0, 1].axhline(tank_floor, color="r", ls="--", label=f"floor eps = {tank_floor} J")
-        ax[0, 1].legend(loc="upper right")
-    else:
-        ax[0, 1].text(0.5, 0.5, "no tank (filter off)", ha="center", va="center",
-                      transform=ax[0, 1].transAxes)
-    ax[0, 1].set(xlabel="time [s]", ylabel="tank energy [J]",
-                 title="tank energy (min per policy step)")
     dmin = np.asarray([r["min_obstacle_distance"] for r in records], dtype=float)
-    ax[1, 0].hist(dmin[np.isfinite(dmin)], bins=20, color="tab:blue", edgecolor="k")
+    dmin = dmin[np.isfinite(dmin)]
+    hi = max(2 * safety_distance, float(dmin.max()) if dmin.size else 0.0)
+    bins = np.linspace(min(0.0, float(dmin.min()) if dmin.size else 0.0), hi, 25)
+    ax[1, 0].hist(dmin, bins=bins, color="tab:blue", edgecolor="k")
     ax[1, 0].axvline(safety_distance, color="r", ls="--", label="D_min")
     ax[1, 0].set(xlabel="min obstacle distance in the episode [m]", ylabel="episodes",
                  title="per-episode min obstacle distance")
     ax[1, 0].legend()
-    tmin = np.asarray([r["tank_energy_min"] for r in records], dtype=float)
-    if np.any(np.isfinite(tmin)):
-        ax[1, 1].hist(tmin[np.isfinite(tmin)], bins=20, color="tab:green", edgecolor="k")
-        ax[1, 1].axvline(tank_floor, color="r", ls="--", label="eps")
-        ax[1, 1].legend()
+    ax[0, 1].set(xlabel="time [s]", ylabel="tank energy [J]",
+                 title="tank energy (min per policy step)")
     ax[1, 1].set(xlabel="min tank energy in the episode [J]", ylabel="episodes",
                  title="per-episode min tank energy")
+    if has_tank:
+        ax[0, 1].axhline(tank_floor, color="r", ls="--", label=f"floor eps = {tank_floor} J")
+        ax[0, 1].legend(loc="upper right")
+        tmin = np.asarray([r["tank_energy_min"] for r in records], dtype=float)
+        tmin = tmin[np.isfinite(tmin)]
+        bins = np.linspace(0.0, max(1.0, 1.05 * float(tmin.max())), 25)
+        ax[1, 1].hist(tmin, bins=bins, color="tab:green", edgecolor="k")
+        ax[1, 1].axvline(tank_floor, color="r", ls="--", label="eps")
+        ax[1, 1].legend()
+    else:
+        for a in (ax[0, 1], ax[1, 1]):
+            a.text(0.5, 0.5, "no energy tank: filter off", ha="center", va="center",
+                   transform=a.transAxes, fontsize=12, color="0.4")
+            a.set_xticks([])
+            a.set_yticks([])
     n_viol = sum(int(r["violation"]) for r in records)
     fig.suptitle(f"{title}: {len(records)} episodes, success "
                  f"{np.mean([r['success'] for r in records]):.0%}, "
