@@ -98,3 +98,24 @@ def test_tiny_training_with_subprocess_envs(tmp_path):
     ])
     assert run["n_envs"] == 2 and (out / "model.zip").exists()
     assert run["training_safety"]["episodes"] >= 10
+
+
+def test_env_config_round_trip(tmp_path):
+    from agents import save_run_config
+
+    cfg = EnvConfig(scenario="paper_obstacle", use_filter=False, action_repeat=5,
+                    env_kwargs={"max_episode_steps": 50})
+    save_run_config(tmp_path / "config.json", {"env": cfg.to_dict(), "algo": "sac"})
+    loaded = load_run_config(tmp_path)
+    assert EnvConfig.from_dict(loaded["env"]) == cfg
+    env = make_env(EnvConfig.from_dict(loaded["env"]), seed=1)
+    obs, _ = env.reset(seed=1)
+    _, _, _, _, info = env.step(np.zeros(6, np.float32))
+    assert info["n_inner_steps"] == 5 and "tank_energy" not in info
+    env.close()
+    with pytest.raises(ValueError, match="unknown EnvConfig keys"):
+        EnvConfig.from_dict({"scenario": "default", "typo": 1})
+    with pytest.raises(ValueError, match="action_repeat"):
+        EnvConfig(action_repeat=0)
+    with pytest.raises(FileNotFoundError):
+        load_run_config(tmp_path / "nowhere")
