@@ -131,7 +131,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
     ``action * qd_max`` [rad/s] with ``qd_max`` = (120, 120, 180, 180, 180, 180) deg/s
     (``env.unwrapped.qd_max``). Actions outside the box are clipped (``info["action_clipped"]``,
     ``info["n_action_clipped"]``); NaN, inf, a wrong shape or a non-numeric type raise
-    ``ValueError`` and leave the state untouched. Joints in order: ``JOINT_NAMES``.
+    ``ValueError`` and leave the state untouched; ``step`` before ``reset`` raises
+    ``gymnasium.error.ResetNeeded``. Joints in order: ``JOINT_NAMES``.
 
     ## Observation Space
     ``Box(-OBS_HIGH, OBS_HIGH, (30,), float64)``, slices in ``envs.OBS_SLICES``; the bounds are
@@ -387,6 +388,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
 
     def step(self, action):
         a = self._check_action(action)
+        if self.scenario is None:  # nothing to simulate yet; MuJoCo's state stays untouched
+            raise gym.error.ResetNeeded("call reset() before step()")
         clipped = bool(np.any(np.abs(a) > 1.0))
         if clipped:
             a = np.clip(a, -1.0, 1.0)
