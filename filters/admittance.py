@@ -34,6 +34,7 @@ import math
 
 import numpy as np
 from scipy.linalg.lapack import dgesdd as _dgesdd  # scipy: a dependency of qpsolvers
+from scipy.linalg.lapack import dgesv as _dgesv
 
 __all__ = [
     "GainSchedule",
@@ -47,6 +48,8 @@ __all__ = [
 
 #: Distances below this [m] are treated as this distance in the repulsive potential (finite force).
 D_FLOOR = 1e-3
+
+_RHS: dict[int, np.ndarray] = {}  # [0 | I] right-hand sides of dls_solve's LU solve, by size
 
 
 def repulsive_potential(p: np.ndarray, p_obs: np.ndarray, K_rep: float, D_star: float) -> float:
@@ -63,12 +66,16 @@ def repulsive_force(p: np.ndarray, p_obs: np.ndarray, K_rep: float, D_star: floa
     Zero for ``d >= D*``; ``d`` is floored at :data:`D_FLOOR` so the force stays finite (its
     direction is then undefined at ``d = 0`` exactly and the force is zero).
     """
-    diff = p - p_obs
-    d_true = math.sqrt(float(diff @ diff))
+    # scalar arithmetic: a few numpy calls on (3,) arrays cost more than the maths
+    px, py, pz = p.tolist()
+    ox, oy, oz = p_obs.tolist()
+    dx, dy, dz = px - ox, py - oy, pz - oz
+    d_true = math.sqrt(dx * dx + dy * dy + dz * dz)
     if d_true >= D_star or d_true == 0.0:
         return np.zeros(3)
     d = max(d_true, D_FLOOR)
-    return (K_rep * (1.0 / d - 1.0 / D_star) / (d * d * d_true)) * diff
+    c = K_rep * (1.0 / d - 1.0 / D_star) / (d * d * d_true)
+    return np.array((c * dx, c * dy, c * dz))
 
 
 def dls_solve(J: np.ndarray, v: np.ndarray, threshold: float, damping: float) -> np.ndarray:
@@ -77,7 +84,24 @@ def dls_solve(J: np.ndarray, v: np.ndarray, threshold: float, damping: float) ->
     ``J^+ = V diag(s_i / (s_i^2 + lambda^2)) U^T`` with ``lambda^2 = damping^2 (1 - (s_min /
     threshold)^2)`` when the smallest singular value ``s_min < threshold`` and 0 otherwise, so far
     from singularities this is the exact Moore-Penrose pseudo-inverse.
+
+    Fast path (square ``J``): one LU solve gives ``J^-1 [v, I]``; since ``s_min = 1 /
+    ||J^-1||_2 >= 1 / ||J^-1||_F``, a Frobenius norm ``<= 1 / threshold`` proves
+    ``s_min >= threshold`` (no damping), and then ``J^+ v = J^-1 v`` exactly (up to rounding).
+    Otherwise (possibly near a singularity, or not square) the SVD below decides.
     """
+    m, n = J.shape
+    if m == n:
+        template = _RHS.get(n)
+        if template is None:
+            template = _RHS[n] = np.asfortranarray(np.hstack((np.zeros((n, 1)), np.eye(n))))
+        rhs = template.copy(order="F")
+        rhs[:, 0] = v
+        _lu, _piv, X, info = _dgesv(J, rhs, overwrite_a=0, overwrite_b=1)
+        if info == 0:
+            Ji = X[:, 1:].ravel(order="K")  # a view (Fortran order)
+            if threshold <= 0.0 or float(Ji @ Ji) * (threshold * threshold) <= 1.0:
+                return X[:, 0].copy()
     U, s, Vt, info = _dgesdd(J, full_matrices=0)
     if info != 0:  # LAPACK did not converge (non-finite J): no admittance motion
         return np.zeros(J.shape[1])
@@ -152,6 +176,8 @@ class VariableAdmittance:
         self.dls_damping = float(dls_damping)
         self.v_a = np.zeros(6)
         self.F_rep = np.zeros(3)
+        self._den_dt = math.nan  # dt of the cached denominator M + dt D (constant gains)
+        self._den = None
 
     def reset(self) -> None:
         self.v_a[:] = 0.0
@@ -169,13 +195,27 @@ class VariableAdmittance:
         """One semi-implicit step with the (finite) wrench ``F_e`` (6,); returns the new ``v_a``."""
         M, D = self.gains(t)
         if self.K_rep > 0.0:
-            self.F_rep = repulsive_force(p, p_obs, self.K_rep, self.D_star)
+            F_rep = repulsive_force(p, p_obs, self.K_rep, self.D_star)
+            self.F_rep = F_rep
+            rep = F_rep.any()
         else:
-            self.F_rep = np.zeros(3)
-        rhs = M * self.v_a + dt * F_e
-        rhs[:3] += dt * self.F_rep
-        self.v_a = rhs / (M + dt * D)
-        return self.v_a
+            if self.F_rep.any():
+                self.F_rep = np.zeros(3)
+            rep = False
+        rhs = M * self.v_a
+        rhs += dt * F_e
+        if rep:  # adding dt * 0 changes nothing: skipped
+            rhs[:3] += dt * self.F_rep
+        if self.schedule is None:  # constant gains: the denominator once per dt
+            if dt != self._den_dt:
+                self._den = M + dt * D
+                self._den_dt = dt
+            den = self._den
+        else:
+            den = M + dt * D
+        rhs /= den
+        self.v_a = rhs
+        return rhs
 
     def joint_velocity(self, J: np.ndarray) -> np.ndarray:
         """``J^+ v_a`` (n,) [rad/s], zero without computing anything when ``v_a = 0``."""
@@ -185,6 +225,11 @@ class VariableAdmittance:
 
     def clamp_to_realised(self, v_real: np.ndarray) -> None:
         """Anti-wind-up: clamp ``v_a`` axis by axis to the realised twist ``v_real`` (6,)."""
-        v = self.v_a
-        self.v_a = np.where(v > 0.0, np.minimum(v, np.maximum(v_real, 0.0)),
-                            np.maximum(v, np.minimum(v_real, 0.0)))
+        # scalar loop: faster than four ufuncs and a where on (6,) arrays; same values
+        out = []
+        for v, r in zip(self.v_a.tolist(), v_real.tolist(), strict=True):
+            if v > 0.0:
+                out.append(v if v <= r else (r if r > 0.0 else 0.0))
+            else:
+                out.append(v if v >= r else (r if r < 0.0 else 0.0))
+        self.v_a = np.array(out)

@@ -141,3 +141,19 @@ def test_dls_is_the_pseudo_inverse_away_from_singularities_and_bounded_at_them()
     assert np.linalg.svd(Js, compute_uv=False)[-1] < 1e-9
     x = dls_solve(Js, v, 0.05, 0.05)
     assert np.isfinite(x).all() and np.linalg.norm(x) < np.linalg.norm(v) / 0.05 * 2
+
+
+@pytest.mark.parametrize("q_offset", [0.0, 0.3, -0.7])
+def test_dls_fast_path_equals_the_svd_pseudo_inverse(q_offset):
+    """``dls_solve``'s LU fast path (no damping proven by a Frobenius bound) gives the SVD answer,
+    also in the damped band near a singularity (where it defers to the SVD)."""
+    import scipy.linalg
+
+    v = np.array([0.1, -0.2, 0.05, 0.3, 0.0, -0.1])
+    for q in (Q_HOME + q_offset, np.array([0.0, -1.2, 0.0, -1.9, -1.57, 0.0]) + 1e-3 * q_offset):
+        J = ur10e_state(q).J
+        U, s, Vt = scipy.linalg.svd(J)
+        lam2 = 0.05**2 * (1.0 - (s[-1] / 0.05) ** 2) if s[-1] < 0.05 else 0.0
+        ref = Vt.T @ ((s / (s * s + lam2)) * (U.T @ v))
+        np.testing.assert_allclose(dls_solve(J, v, 0.05, 0.05), ref, rtol=1e-10,
+                                   atol=1e-12 * np.abs(ref).max())
