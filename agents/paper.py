@@ -523,8 +523,9 @@ def _plot_no_tank(result, fig, reference: ExperimentResult | None):
     ax1.axhline(cfg.eps, color="tab:red", lw=1, ls="--", label=rf"$\varepsilon$ = {cfg.eps} J")
     ax1.axhline(0.0, color="k", lw=0.8)
     i = int(np.argmin(tr["tank_energy"]))
-    ax1.annotate(f"{tr['tank_energy'][i]:+.2f} J: energy the controller\ncreated from nothing",
-                 (t[i], tr["tank_energy"][i]), xytext=(t[i] - 3.5, tr["tank_energy"][i] + 0.15),
+    ax1.annotate(f"{tr['tank_energy'][i]:+.2f} J: the robot gave the operator\n"
+                 "energy it never had (not passive)", (t[i], tr["tank_energy"][i]),
+                 xytext=(t[i] - 3.5, tr["tank_energy"][i] + 0.15),
                  fontsize=8, arrowprops={"arrowstyle": "->", "color": "0.3"})
     ax1.set_ylabel("tank energy [J]")
     ax1.legend(loc="center left", fontsize=8)
