@@ -99,12 +99,29 @@ class ObstacleBarrier(Barrier):
     def write_rows(self, state, G_out, h_out):
         diff = state.points - state.obstacle_pos  # (k, 3)
         c = 2.0 * self.xi_s
-        np.matmul(diff[:, None, :], state.point_jacobians, out=G_out[:, None, :])
+        if G_out is not self._G_cache:  # the assembler passes the same views every step
+            self._G_cache, self._G_3d = G_out, G_out[:, None, :]
+        np.matmul(diff[:, None, :], state.point_jacobians, out=self._G_3d)
         G_out *= -c
-        h = self.xi_s * (np.einsum("ij,ij->i", diff, diff) - (self.D_min + state.point_radii) ** 2)
+        rr = state.point_radii + self.D_min
+        rr *= rr
+        h = np.einsum("ij,ij->i", diff, diff)
+        h -= rr
+        h *= self.xi_s
         np.multiply(diff @ state.obstacle_vel, -c, out=h_out)
-        h_out += self.alpha * h
+        if self.alpha == 1.0:
+            h_out += h
+        else:
+            h_out += self.alpha * h
         return h
+
+    _G_cache = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state.pop("_G_cache", None)
+        state.pop("_G_3d", None)
+        return state
 
 
 class JointLimitBarrier(Barrier):
@@ -137,10 +154,29 @@ class JointLimitBarrier(Barrier):
     def write_rows(self, state, G_out, h_out):
         # Off-diagonal entries of G_out are never written: the assembler zeroes them once.
         q = state.q
-        G_out[self._diag, self._diag] = self._scale * (2.0 * q - self.q_max - self.q_min)
-        h = self._scale * (self.q_max - q) * (q - self.q_min)
+        if G_out is not self._G_cache:  # the assembler passes the same views every step
+            self._G_cache = G_out
+            self._G_diag = np.lib.stride_tricks.as_strided(
+                G_out, shape=(self._diag.shape[0],), strides=(sum(G_out.strides),),
+                writeable=True)
+        gd = self._G_diag
+        np.multiply(q, 2.0, out=gd)
+        gd -= self.q_max
+        gd -= self.q_min
+        gd *= self._scale
+        h = self.q_max - q
+        h *= self._scale
+        h *= q - self.q_min
         np.multiply(h, self.alpha, out=h_out)
         return h
+
+    _G_cache = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state.pop("_G_cache", None)
+        state.pop("_G_diag", None)
+        return state
 
 
 class GoalBarrier(Barrier):

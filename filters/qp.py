@@ -109,46 +109,108 @@ class QPAssembler:
 
     def __init__(self, layout: QPLayout, slack_weights: Mapping[str, float]):
         self.layout = L = layout
+        self._slack_weight_map = dict(slack_weights)
         nx = L.nx
+        m = L.n_rows
         self.P = np.zeros((nx, nx))
         self.q = np.zeros(nx)
-        self.G = np.zeros((L.n_rows, nx))
-        self.h = np.zeros(L.n_rows)
+        # G and h are the top of a stacked system [G; -I; I] x <= [h; -lb; ub]: the solution
+        # check is then one matrix-vector product (:meth:`check`). G, h stay contiguous arrays.
+        self._A = np.zeros((m + 2 * nx, nx))
+        self._b = np.zeros(m + 2 * nx)
+        self._A[m: m + nx] = -np.eye(nx)
+        self._A[m + nx:] = np.eye(nx)
+        self._r = np.zeros(m + 2 * nx)
+        self.G = self._A[:m]
+        self.h = self._b[:m]
         self.lb = np.zeros(nx)
         self.ub = np.full(nx, np.inf)
+        self._b[m + nx:] = np.inf
         self._diag_q = np.arange(L.n)
         self.slack_weights = np.zeros(L.n_slack)
         for name, rows, cols in L.families:
             if cols is None:
                 continue
-            m = rows.stop - rows.start
-            self.G[rows.start + np.arange(m), cols.start + np.arange(m)] = -1.0
+            k = rows.stop - rows.start
+            self.G[rows.start + np.arange(k), cols.start + np.arange(k)] = -1.0
             self.slack_weights[cols.start - L.n: cols.stop - L.n] = slack_weights[name]
         sd = np.arange(L.n, nx)
         self.P[sd, sd] = 2.0 * self.slack_weights
         self.problem = qpsolvers.Problem(self.P, self.q, self.G, self.h, None, None,
                                          self.lb, self.ub)
+        self._bind_views()
+
+    def _bind_views(self) -> None:
+        """Views computed once (rebuilt after unpickling, where views become copies)."""
+        L = self.layout
+        n, nx = L.n, L.nx
+        self._row_views = {name: (self.G[rows, :n], self.h[rows]) for name, rows, _ in L.families}
+        self._P_diag_q = np.lib.stride_tricks.as_strided(
+            self.P, shape=(n,), strides=((nx + 1) * self.P.itemsize,), writeable=True)
+        self._q_q = self.q[:n]
+        self._W = math.nan  # the W last written into P
+        if L.passivity is not None:
+            self._G_pas = self.G[L.passivity, :n]
+        self.lb_q = self.lb[:n]
+        self.ub_q = self.ub[:n]
+        #: ``(name, (start, stop))`` per family: its slack entries ``x[start:stop]`` (None: hard)
+        self._slack_spans = tuple(
+            (name, None if cols is None else (cols.start, cols.stop))
+            for name, _rows, cols in L.families)
+        self.bounds_written = False
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = {k: v for k, v in self.__dict__.items()
+                 if k in ("layout", "_slack_weight_map", "P", "q", "_A", "_b", "lb", "ub")}
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["layout"], state["_slack_weight_map"])
+        for k in ("P", "q", "_A", "_b", "lb", "ub"):
+            getattr(self, k)[...] = state[k]
 
     def rows(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        """Views ``(G[rows, :n], h[rows])`` of a row family, for its barrier to write into."""
-        rows = getattr(self.layout, name)
-        return self.G[rows, : self.layout.n], self.h[rows]
+        """Views ``(G[rows, :n], h[rows])`` of a row family, for its barrier to write into
+        (the same view objects every step)."""
+        return self._row_views[name]
 
     def set_objective(self, W: float, q_dot_ref: np.ndarray) -> None:
         """``P[:n, :n] = 2 W I``, ``q[:n] = -2 W q_dot_ref``."""
-        self.P[self._diag_q, self._diag_q] = 2.0 * W
-        np.multiply(q_dot_ref, -2.0 * W, out=self.q[: self.layout.n])
+        if W != self._W:
+            self._P_diag_q[...] = 2.0 * W
+            self._W = W
+        np.multiply(q_dot_ref, -2.0 * W, out=self._q_q)
 
     def set_passivity(self, a: np.ndarray, rhs: float) -> None:
         """Row ``-a . q_dot <= rhs`` (``a = dt J^T F_e``, ``rhs = T - eps``)."""
-        i = self.layout.passivity
-        np.negative(a, out=self.G[i, : self.layout.n])
-        self.h[i] = rhs
+        np.negative(a, out=self._G_pas)
+        self.h[self.layout.passivity] = rhs
 
     def set_bounds(self, lb: np.ndarray, ub: np.ndarray) -> None:
-        n = self.layout.n
+        L = self.layout
+        n, m = L.n, L.n_rows
         self.lb[:n] = lb
         self.ub[:n] = ub
+        np.negative(self.lb, out=self._b[m: m + L.nx])
+        self._b[m + L.nx:] = self.ub
+        self.bounds_written = True
+
+    def check(self, x: np.ndarray | None, tol: float) -> tuple[str, float]:
+        """:func:`check_solution` of the current problem in one matrix-vector product: the same
+        status and ``max_violation`` (the general function is used whenever ``x`` fails)."""
+        if x is not None and x.shape == self.q.shape:
+            r = np.dot(self._A, x, out=self._r)
+            r -= self._b
+            viol = float(r.max())
+            if viol <= tol:  # NaN (from a non-finite x) fails this and goes the general way
+                return "solved", (viol if viol > 0.0 else 0.0)
+        return check_solution(self.problem, x, tol)
+
+    def slack_max(self, x: np.ndarray) -> dict[str, float]:
+        """Largest slack of each row family at ``x`` (0.0 for hard families)."""
+        xs = x.tolist()
+        return {name: (0.0 if span is None else max(xs[span[0]: span[1]]))
+                for name, span in self._slack_spans}
 
     def snapshot(self) -> qpsolvers.Problem:
         """A deep copy of the current problem (safe to keep across steps)."""
