@@ -29,10 +29,15 @@ Choices made here (the paper gives no value; each is a :class:`filters.FilterCon
 * passivity: ``K_rep = 1 N m^3`` (about 30 N of repulsion at D_min), ``T(0) = T_max = 1 J``: the
   tank starts full and the cap keeps it from storing the energy the operator spends pushing the tool
   into the field, so the controller may give back at most ``T_max - eps = 0.9 J`` -- less than the
-  potential's stored energy where the operator holds the tool. A static potential is conservative:
-  energy flows back to the operator only when the tool leaves the field, so the operator's intent
-  path here goes towards the obstacle, holds, and comes back (the env's ``paper_passivity`` scene
-  only goes and holds; :func:`scenario_for` extends its window).
+  potential's stored energy where the operator holds the tool (with the default ``T_max = 5 J`` the
+  approach fills the tank to the cap and it never comes near eps; with ``K_rep = 0.3`` it stops at
+  0.5 J). A static potential is conservative: energy flows back to the operator only when the tool
+  leaves the field, so the operator's intent path here goes towards the obstacle, holds, and comes
+  back (the env's ``paper_passivity`` scene only goes and holds; :func:`scenario_for` extends its
+  window, same start, goal, obstacle and timing of the grab).
+* the tank is charged with the commanded task velocity (``gamma = J q_dot``, as in the paper); where
+  the operator's load stalls the velocity servo (the tool held in the field), the tank pays for a
+  commanded drift the robot does not perform, which makes the tank conservative.
 
 ``time_scale < 1`` compresses every scheduled time of a scene (operator windows, intent paths,
 obstacle trajectory) and the run's duration, and speeds the CBFs up by the same factor
@@ -60,7 +65,6 @@ from envs.human import (
     IntentPath,
     InteractionWindow,
     PushPull,
-    SimulatedHuman,
     TowardsObstacle,
     TowardsPoint,
 )
@@ -86,6 +90,7 @@ __all__ = [
 ]
 
 EXPERIMENTS = ("guided", "obstacle", "passivity", "no_tank")
+DT = 0.002  # [s] the environment's control period (checked against the env in run_experiment)
 
 #: Trace columns (one row per control step, the state after the step) and their units.
 COLUMNS: dict[str, str] = {
@@ -229,9 +234,6 @@ def scenario_for(name: str, time_scale: float = 1.0) -> Scenario:
         sc = dataclasses.replace(sc, obstacle=_scale_obstacle(sc.obstacle, s),
                                  human=dataclasses.replace(sc.human, windows=windows),
                                  duration=sc.duration * s)
-    sc = dataclasses.replace(sc, human=SimulatedHuman(
-        windows=sc.human.windows, stiffness=sc.human.stiffness, damping=sc.human.damping,
-        max_force=sc.human.max_force, rest_pos=sc.human.rest_pos))  # a fresh grab memory
     return sc
 
 
@@ -274,10 +276,11 @@ def run_experiment(name: str, time_scale: float = 1.0, **overrides: Any) -> Expe
         raise ValueError(f"time_scale must be in (0, 1], got {time_scale!r}")
     sp = spec(name)
     sc = scenario_for(name, time_scale)
-    duration = sp.duration * time_scale
-    n_steps = int(round(duration / 0.002))
+    n_steps = int(round(sp.duration * time_scale / DT))
     base_env = gym.make("CollabUR10e-v0", scenario=sc, max_episode_steps=n_steps)
     u = base_env.unwrapped
+    if not math.isclose(u.dt, DT):
+        raise ValueError(f"the environment's dt = {u.dt} differs from {DT}")
     cfg = filter_config(name, u.dt, u.qd_max, time_scale, **overrides)
     env = TankCBFSafetyFilter(base_env, cfg)
     flt = env.filter

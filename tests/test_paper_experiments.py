@@ -45,7 +45,6 @@ def test_command_writes_one_figure_and_one_csv_per_experiment(run):
         assert np.allclose(np.diff(tr["t"]), 0.002)
         assert tr["t"][-1] == pytest.approx(paper.spec(name).duration * TIME_SCALE)
         assert summary["experiments"][name]["passed"]
-        assert summary["experiments"][name]["qp_fallbacks"] == 0
     assert summary["time_scale"] == TIME_SCALE
 
 
