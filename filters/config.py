@@ -85,6 +85,14 @@ class FilterConfig:
         silently); ``residual_tol``: the largest constraint violation accepted from a solver, in
         the units of each row, whatever status it reports; ``intervention_tol`` [rad/s]: a
         correction ``||q_dot_safe - q_dot_nominal||`` above it counts as an intervention.
+
+    Sensor faults
+        ``wrench_stale_steps``: a wrench sample equal bit for bit to the previous one for this many
+        consecutive steps (a frozen sensor or a stuck driver repeating its last packet; a live
+        sensor's noise never repeats exactly) is treated like a dropout from then on (see
+        :mod:`filters.core`). 0 (the default) disables the check, since a noise-free simulated or
+        synthetic wrench (e.g. exactly 0 in free motion) legitimately repeats; set it (e.g. 5) with
+        a real or a noisy simulated sensor.
     """
 
     dt: float = 0.002
@@ -126,6 +134,8 @@ class FilterConfig:
     solver_options: Mapping[str, Any] = field(default_factory=dict)
     residual_tol: float = 1e-6
     intervention_tol: float = 1e-6
+    # --- sensor faults
+    wrench_stale_steps: int = 0
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self) -> None:
@@ -177,6 +187,9 @@ class FilterConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or math.isnan(v) or not v > 0:
                 raise _err(name, v, "must be > 0 (math.inf makes the rows hard)")
+        v = self.wrench_stale_steps
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise _err("wrench_stale_steps", v, "must be an integer >= 0 (0: no stale detection)")
         for name in ("goal_task", "use_tank", "anti_windup"):
             if not isinstance(getattr(self, name), bool):
                 raise _err(name, getattr(self, name), "must be a bool")

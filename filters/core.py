@@ -19,6 +19,21 @@ tank use the last valid value of each entry (zero before any), and during a drop
 credited only losses (``min(0, dt F^T J q_dot)``), never a gain it could not measure. The report's
 ``wrench_dropout`` says so. NaN never reaches the QP, the command or the tank.
 
+A stale wrench (``FilterConfig.wrench_stale_steps = N > 0``): a finite sample equal bit for bit to
+the previous one for N consecutive steps is a frozen sensor; from then on, until a new value
+arrives, it is treated like a dropout of every entry (the admittance sees 0, the tank is credited
+only losses, computed with the frozen value); ``wrench_dropout`` and ``wrench_stale`` say so.
+
+A wrench so large that the objective weight ``W = 1 + kappa ||F_e||^2`` reaches its cap ``W_max``
+(about 316 N at the defaults; a collision, a sensor overload) is reported as ``wrench_overload``.
+
+The solver's answer is used only if the backend reports success (``"found"`` or ``"solved"``:
+any other status is a fault, whatever ``x`` it returned), ``x`` passes
+:func:`filters.qp.check_solution` and its objective is no worse than that of stopping
+(``q_dot = 0`` with the smallest slacks it needs, always feasible when the hard rows hold at 0),
+within what ``residual_tol`` allows: a solver that returns a feasible but useless answer, e.g. the
+nominal command with enough slack to excuse any row, is a fault (``"suboptimal"``).
+
 A non-finite entry in any other field the filter uses returns zero velocity with
 ``fault = "non_finite_state: <field>"``. A malformed nominal command (shape, NaN) or a state record
 of the wrong shape or ``dt`` raises :class:`~filters.exceptions.FilterInputError`.
@@ -38,12 +53,10 @@ from .admittance import VariableAdmittance
 from .barriers import GoalBarrier, JointLimitBarrier, ObstacleBarrier
 from .config import FilterConfig
 from .exceptions import FilterInputError
-from .qp import QPAssembler, QPLayout, make_backend, objective_value
+from .qp import QPAssembler, QPLayout, check_solution, make_backend, objective_value
 from .tank import EnergyTank
 
 __all__ = ["FilterReport", "SafetyFilter"]
-
-_add_reduce = np.add.reduce  # a sum without ndarray.sum's Python-level wrapper
 
 _STATE_FIELDS = ("q", "p", "J", "points", "point_jacobians", "point_radii", "obstacle_pos",
                  "obstacle_vel")
@@ -65,6 +78,7 @@ class FilterReport:
             obstacle touches the robot; ``joint_limits``; ``tank``: T(k) < eps). cost: 1.0 if any.
         obstacle_distance: smallest ||c_i - p_obs|| - r_i [m].
         qp_status: ``"solved"`` or the fault (``"not_found"``, ``"non_finite"``, ``"residual"``,
+            ``"suboptimal"``, a backend's own non-success status,
             ``"solver_error: ..."``, ``"non_finite_state: <field>"``); fallback: zero velocity sent.
         max_residual: largest row/bound violation of the solver's answer (before the repair).
         objective: ``||q_dot - q_dot_ref||^2_W + sum l delta^2`` at the solver's answer; W: weight.
@@ -74,6 +88,8 @@ class FilterReport:
             of the measured wrench was non-finite.
         solve_time_s, step_time_s: wall-clock time of the solve and of the whole step [s].
         n_qp_failures: faults since the last reset.
+        wrench_stale: the wrench repeated bit for bit ``wrench_stale_steps`` times (treated as a
+            dropout); wrench_overload: ``1 + kappa ||F_e||^2`` exceeded ``W_max`` (W capped).
     """
 
     q_dot_nominal: np.ndarray
@@ -101,6 +117,8 @@ class FilterReport:
     solve_time_s: float = 0.0
     step_time_s: float = 0.0
     n_qp_failures: int = 0
+    wrench_stale: bool = False
+    wrench_overload: bool = False
     extras: dict[str, Any] = field(default_factory=dict)
 
 
@@ -142,7 +160,6 @@ class SafetyFilter:
         self.backend = make_backend(cfg.solver, cfg.solver_options)
         self._assembler: QPAssembler | None = None
         self._k = -1
-        self._finite_buf: np.ndarray | None = None  # the state's arrays, concatenated
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -151,6 +168,9 @@ class SafetyFilter:
         self.tank.reset()
         self.admittance.reset()
         self._wrench_last = np.zeros(6)
+        self._wrench_stale = False
+        self._n_wrench_repeats = 0  # consecutive bit-identical samples (stale detection)
+        self._n_wrench_seen = 0
         self._q_dot_prev = np.zeros(self.n)
         self.n_qp_failures = 0
         self.last_report: FilterReport | None = None
@@ -205,15 +225,9 @@ class SafetyFilter:
         dt = self.config.dt
         if not abs(float(state.dt) - dt) <= 1e-9 * dt:
             raise FilterInputError(f"state.dt = {state.dt!r} differs from FilterConfig.dt = {dt!r}")
-        # one concatenation, one sum: NaN/inf anywhere makes it non-finite
-        size = 6 * n + 3 * k * n + 4 * k + n + 9
-        buf = self._finite_buf
-        if buf is None or buf.shape[0] != size:
-            buf = self._finite_buf = np.empty(size)
-        np.concatenate((state.q, state.p, J.ravel(), points.ravel(),
-                        state.point_jacobians.ravel(), state.point_radii, state.obstacle_pos,
-                        state.obstacle_vel), out=buf)
-        total = _add_reduce(buf)
+        total = 0.0
+        for name in _STATE_FIELDS:  # one sum per array: NaN/inf anywhere makes it non-finite
+            total += getattr(state, name).sum()
         if not math.isfinite(total):
             for name in _STATE_FIELDS:
                 if not np.isfinite(getattr(state, name)).all():
@@ -226,9 +240,19 @@ class SafetyFilter:
     def _wrench(self, state) -> tuple[np.ndarray, np.ndarray, bool]:
         """``(F for the admittance, F for the tank, dropout)`` (see the module docstring)."""
         F = np.asarray(state.wrench, dtype=float)
+        self._wrench_stale = False
         if math.isfinite(F.sum()):
+            n_stale = self.config.wrench_stale_steps
+            if n_stale:
+                same = bool((F == self._wrench_last).all()) and self._n_wrench_seen > 0
+                self._n_wrench_repeats = self._n_wrench_repeats + 1 if same else 0
+                self._n_wrench_seen += 1
+                if self._n_wrench_repeats >= n_stale:  # a frozen sensor: as a full dropout
+                    self._wrench_stale = True
+                    return np.zeros(6), self._wrench_last, True
             self._wrench_last = F_own = F.copy()  # the record's arrays may be reused buffers
             return F_own, F_own, False
+        self._n_wrench_repeats = 0
         bad = ~np.isfinite(F)
         F_tank = np.where(bad, self._wrench_last, F)
         self._wrench_last = F_tank
@@ -243,14 +267,9 @@ class SafetyFilter:
         """
         h_obs = self.barriers["obstacle"].compute_barrier(state)
         h_jl = self.barriers["joint_limits"].compute_barrier(state)
-        return self._summarise(state, h_obs, h_jl, self._h_goal(state), self.tank.energy)
-
-    def _h_goal(self, state) -> float:
-        """``-xi_p ||p - p_goal||^2`` (scalar arithmetic: cheaper than numpy on (3,) arrays)."""
-        px, py, pz = state.p.tolist()
-        gx, gy, gz = state.goal_pos.tolist()
-        ex, ey, ez = px - gx, py - gy, pz - gz
-        return -self.config.xi_p * (ex * ex + ey * ey + ez * ez)
+        e = state.p - state.goal_pos
+        h_goal = -self.config.xi_p * float(e @ e)
+        return self._summarise(state, h_obs, h_jl, h_goal, self.tank.energy)
 
     def _summarise(self, state, h_obs, h_jl, h_goal, T):
         cfg = self.config
@@ -295,10 +314,18 @@ class SafetyFilter:
             G_view, h_view = asm.rows(name)
             values[name] = self.barriers[name].write_rows(state, G_view, h_view)
         if L.passivity is not None:
-            asm.set_passivity(a if a is not None else np.zeros(self.n), self.tank.rhs())
-        if self._qdd_dt is not None or not asm.bounds_written:  # else constant: written once
-            lb, ub = self.bounds()
-            asm.set_bounds(lb, ub)
+            # The row scaled to a unit normal (the same half-space): raw, its coefficients are
+            # often ~1e-9 J s/rad, and at T = eps (rhs 0) the default interior-point solver then
+            # fails. A negligible row (|a| <= 1e-12: |a . q_dot| < 1e-11 J) is written as inactive;
+            # step() enforces the unscaled row exactly on the answer in any case.
+            a_row = a if a is not None else np.zeros(self.n)
+            norm = math.sqrt(float(a_row @ a_row))
+            if norm > 1e-12:
+                asm.set_passivity(a_row / norm, self.tank.rhs() / norm)
+            else:
+                asm.set_passivity(np.zeros(self.n), max(self.tank.rhs(), 1.0))
+        lb, ub = self.bounds()
+        asm.set_bounds(lb, ub)
         return asm.problem, values
 
     # ------------------------------------------------------------------ the step
@@ -310,7 +337,7 @@ class SafetyFilter:
         q_nom = np.asarray(q_dot_nominal, dtype=float)
         if q_nom.shape != (n,):
             raise FilterInputError(f"q_dot_nominal has shape {q_nom.shape}, expected ({n},)")
-        if not math.isfinite(_add_reduce(q_nom)) and not np.isfinite(q_nom).all():
+        if not np.isfinite(q_nom).all():
             raise FilterInputError(f"q_dot_nominal is not finite: {q_nom}")
         bad_field = self._check_state(state)
         T_before = self.tank.energy
@@ -330,14 +357,17 @@ class SafetyFilter:
         t_solve = time.perf_counter()
         x, solver_status = self.backend.solve(problem)
         self.last_solve_time_s = time.perf_counter() - t_solve
-        status, max_res = self._assembler.check(x, cfg.residual_tol)
+        status, max_res = check_solution(problem, x, cfg.residual_tol)
         if status == "not_found" and solver_status != "not_found":
             status = solver_status
+        elif status == "solved" and solver_status not in ("found", "solved"):
+            status = solver_status  # the solver says it did not solve: its x is not trusted
         asm = self._assembler
         L = asm.layout
+        if status == "solved" and not self._no_worse_than_stopping(problem, x, W, q_ref):
+            status = "suboptimal"
         if status == "solved":
-            q_safe = np.maximum(x[:n], asm.lb_q)
-            np.minimum(q_safe, asm.ub_q, out=q_safe)
+            q_safe = np.minimum(np.maximum(x[:n], problem.lb[:n]), problem.ub[:n])
             passivity_active = False
             if cfg.use_tank:
                 rhs = T_before - cfg.eps  # >= 0
@@ -345,7 +375,9 @@ class SafetyFilter:
                 if flow < -rhs:  # within residual_tol: scale towards 0, which satisfies the row
                     q_safe *= rhs / -flow
                 passivity_active = flow <= -rhs + cfg.residual_tol and bool(a.any())
-            slack = asm.slack_max(x)
+            slack = {}
+            for name, _rows, cols in L.families:
+                slack[name] = float(x[cols].max()) if cols is not None else 0.0
             objective = objective_value(x, n, W, q_ref, asm.slack_weights)
             fallback = False
         else:
@@ -356,15 +388,16 @@ class SafetyFilter:
             fallback = True
             self.n_qp_failures += 1
 
-        dq = q_safe - q_nom
         if cfg.anti_windup:
-            self.admittance.clamp_to_realised(J @ dq)
+            self.admittance.clamp_to_realised(J @ (q_safe - q_nom))
         flow = self.tank.update(a, q_safe, inflow_allowed=not dropout)
         self._q_dot_prev = q_safe
 
-        h_goal = float(values["goal"][0]) if "goal" in values else self._h_goal(state)
+        h_goal = float(values["goal"][0]) if "goal" in values else \
+            -cfg.xi_p * float((state.p - state.goal_pos) @ (state.p - state.goal_pos))
         cbf, violation, cost, dist = self._summarise(state, values["obstacle"],
                                                      values["joint_limits"], h_goal, T_before)
+        dq = q_safe - q_nom
         correction = math.sqrt(dq @ dq)
         self.last_report = FilterReport(
             q_dot_nominal=q_nom, q_dot_ref=q_ref, q_dot_safe=q_safe, v_a=self.admittance.v_a,
@@ -373,9 +406,32 @@ class SafetyFilter:
             qp_status=status, fallback=fallback, max_residual=max_res, objective=objective, W=W,
             correction_norm=correction, intervened=correction > cfg.intervention_tol,
             passivity_active=passivity_active, wrench=F_tank, wrench_dropout=dropout,
-            solve_time_s=self.last_solve_time_s, n_qp_failures=self.n_qp_failures)
+            solve_time_s=self.last_solve_time_s, n_qp_failures=self.n_qp_failures,
+            wrench_stale=self._wrench_stale,
+            wrench_overload=1.0 + cfg.kappa * float(F_adm @ F_adm) > cfg.W_max)
         self.last_report.step_time_s = time.perf_counter() - t_start
         return q_safe.copy()
+
+    def _no_worse_than_stopping(self, problem, x, W, q_ref) -> bool:
+        """The objective at ``x`` is at most that of ``q_dot = 0`` with the smallest slacks it
+        needs (``delta = max(0, -h)`` on the soft rows), a feasible point whenever the hard rows
+        hold at 0 (True when they do not: no such reference point). Tolerance: every variable off
+        by ``residual_tol`` (an interior-point solver leaves slacks slightly above 0)."""
+        L = self._assembler.layout
+        n = self.n
+        x0 = np.zeros(L.nx)
+        h = problem.h
+        for _name, rows, cols in L.families:
+            if cols is None:
+                if (h[rows] < -self.config.residual_tol).any():
+                    return True  # 0 violates a hard row: nothing to compare with
+            else:
+                np.maximum(-h[rows], 0.0, out=x0[cols])
+        w = self._assembler.slack_weights
+        f_x = objective_value(x, n, W, q_ref, w)
+        f_0 = objective_value(x0, n, W, q_ref, w)
+        tol = self.config.residual_tol
+        return f_x <= f_0 * (1.0 + 1e-6) + (float(w.sum()) + W * n) * tol * tol + 1e-12
 
     def _fallback_step(self, state, q_nom, T_before, status, t_start) -> np.ndarray:
         """Zero velocity for a state the filter cannot use; nothing else changes."""

@@ -74,7 +74,9 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
     ``correction_norm``           ``||q_dot_safe - q_dot_nominal||`` [rad/s]
     ``intervened``                the correction exceeds ``config.intervention_tol``
     ``passivity_active``          the passivity row was binding
-    ``wrench_dropout``            the F/T sample had non-finite entries
+    ``wrench_dropout``            the F/T sample had non-finite entries (or was stale)
+    ``wrench_stale``              the F/T sample repeated ``config.wrench_stale_steps`` times
+    ``wrench_overload``           ``||F_e||`` so large that the weight W hit ``config.W_max``
     ``action_clipped``,           the policy's action was outside the box (clipped); count in
     ``n_action_clipped``          this episode
     ``solve_time_s``,             only with ``timing=True``
@@ -160,6 +162,8 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info["intervened"] = report.intervened
         info["passivity_active"] = report.passivity_active
         info["wrench_dropout"] = report.wrench_dropout
+        info["wrench_stale"] = report.wrench_stale
+        info["wrench_overload"] = report.wrench_overload
         info["action_clipped"] = clipped
         info["n_action_clipped"] = self._n_clipped
         if self.timing:
