@@ -53,10 +53,12 @@ from .admittance import VariableAdmittance
 from .barriers import GoalBarrier, JointLimitBarrier, ObstacleBarrier
 from .config import FilterConfig
 from .exceptions import FilterInputError
-from .qp import QPAssembler, QPLayout, check_solution, make_backend, objective_value
+from .qp import QPAssembler, QPLayout, make_backend, objective_value
 from .tank import EnergyTank
 
 __all__ = ["FilterReport", "SafetyFilter"]
+
+_add_reduce = np.add.reduce  # a sum without ndarray.sum's Python-level wrapper
 
 _STATE_FIELDS = ("q", "p", "J", "points", "point_jacobians", "point_radii", "obstacle_pos",
                  "obstacle_vel")
@@ -160,6 +162,7 @@ class SafetyFilter:
         self.backend = make_backend(cfg.solver, cfg.solver_options)
         self._assembler: QPAssembler | None = None
         self._k = -1
+        self._finite_buf: np.ndarray | None = None  # the state's arrays, concatenated
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -225,9 +228,15 @@ class SafetyFilter:
         dt = self.config.dt
         if not abs(float(state.dt) - dt) <= 1e-9 * dt:
             raise FilterInputError(f"state.dt = {state.dt!r} differs from FilterConfig.dt = {dt!r}")
-        total = 0.0
-        for name in _STATE_FIELDS:  # one sum per array: NaN/inf anywhere makes it non-finite
-            total += getattr(state, name).sum()
+        # one concatenation, one sum: NaN/inf anywhere makes it non-finite
+        size = 6 * n + 3 * k * n + 4 * k + n + 9
+        buf = self._finite_buf
+        if buf is None or buf.shape[0] != size:
+            buf = self._finite_buf = np.empty(size)
+        np.concatenate((state.q, state.p, J.ravel(), points.ravel(),
+                        state.point_jacobians.ravel(), state.point_radii, state.obstacle_pos,
+                        state.obstacle_vel), out=buf)
+        total = _add_reduce(buf)
         if not math.isfinite(total):
             for name in _STATE_FIELDS:
                 if not np.isfinite(getattr(state, name)).all():
@@ -267,9 +276,14 @@ class SafetyFilter:
         """
         h_obs = self.barriers["obstacle"].compute_barrier(state)
         h_jl = self.barriers["joint_limits"].compute_barrier(state)
-        e = state.p - state.goal_pos
-        h_goal = -self.config.xi_p * float(e @ e)
-        return self._summarise(state, h_obs, h_jl, h_goal, self.tank.energy)
+        return self._summarise(state, h_obs, h_jl, self._h_goal(state), self.tank.energy)
+
+    def _h_goal(self, state) -> float:
+        """``-xi_p ||p - p_goal||^2`` (scalar arithmetic: cheaper than numpy on (3,) arrays)."""
+        px, py, pz = state.p.tolist()
+        gx, gy, gz = state.goal_pos.tolist()
+        ex, ey, ez = px - gx, py - gy, pz - gz
+        return -self.config.xi_p * (ex * ex + ey * ey + ez * ez)
 
     def _summarise(self, state, h_obs, h_jl, h_goal, T):
         cfg = self.config
@@ -324,8 +338,9 @@ class SafetyFilter:
                 asm.set_passivity(a_row / norm, self.tank.rhs() / norm)
             else:
                 asm.set_passivity(np.zeros(self.n), max(self.tank.rhs(), 1.0))
-        lb, ub = self.bounds()
-        asm.set_bounds(lb, ub)
+        if self._qdd_dt is not None or not asm.bounds_written:  # else constant: written once
+            lb, ub = self.bounds()
+            asm.set_bounds(lb, ub)
         return asm.problem, values
 
     # ------------------------------------------------------------------ the step
@@ -337,7 +352,7 @@ class SafetyFilter:
         q_nom = np.asarray(q_dot_nominal, dtype=float)
         if q_nom.shape != (n,):
             raise FilterInputError(f"q_dot_nominal has shape {q_nom.shape}, expected ({n},)")
-        if not np.isfinite(q_nom).all():
+        if not math.isfinite(_add_reduce(q_nom)) and not np.isfinite(q_nom).all():
             raise FilterInputError(f"q_dot_nominal is not finite: {q_nom}")
         bad_field = self._check_state(state)
         T_before = self.tank.energy
@@ -357,7 +372,7 @@ class SafetyFilter:
         t_solve = time.perf_counter()
         x, solver_status = self.backend.solve(problem)
         self.last_solve_time_s = time.perf_counter() - t_solve
-        status, max_res = check_solution(problem, x, cfg.residual_tol)
+        status, max_res = self._assembler.check(x, cfg.residual_tol)
         if status == "not_found" and solver_status != "not_found":
             status = solver_status
         elif status == "solved" and solver_status not in ("found", "solved"):
@@ -367,7 +382,8 @@ class SafetyFilter:
         if status == "solved" and not self._no_worse_than_stopping(problem, x, W, q_ref):
             status = "suboptimal"
         if status == "solved":
-            q_safe = np.minimum(np.maximum(x[:n], problem.lb[:n]), problem.ub[:n])
+            q_safe = np.maximum(x[:n], asm.lb_q)
+            np.minimum(q_safe, asm.ub_q, out=q_safe)
             passivity_active = False
             if cfg.use_tank:
                 rhs = T_before - cfg.eps  # >= 0
@@ -375,9 +391,7 @@ class SafetyFilter:
                 if flow < -rhs:  # within residual_tol: scale towards 0, which satisfies the row
                     q_safe *= rhs / -flow
                 passivity_active = flow <= -rhs + cfg.residual_tol and bool(a.any())
-            slack = {}
-            for name, _rows, cols in L.families:
-                slack[name] = float(x[cols].max()) if cols is not None else 0.0
+            slack = asm.slack_max(x)
             objective = objective_value(x, n, W, q_ref, asm.slack_weights)
             fallback = False
         else:
@@ -388,16 +402,15 @@ class SafetyFilter:
             fallback = True
             self.n_qp_failures += 1
 
+        dq = q_safe - q_nom
         if cfg.anti_windup:
-            self.admittance.clamp_to_realised(J @ (q_safe - q_nom))
+            self.admittance.clamp_to_realised(J @ dq)
         flow = self.tank.update(a, q_safe, inflow_allowed=not dropout)
         self._q_dot_prev = q_safe
 
-        h_goal = float(values["goal"][0]) if "goal" in values else \
-            -cfg.xi_p * float((state.p - state.goal_pos) @ (state.p - state.goal_pos))
+        h_goal = float(values["goal"][0]) if "goal" in values else self._h_goal(state)
         cbf, violation, cost, dist = self._summarise(state, values["obstacle"],
                                                      values["joint_limits"], h_goal, T_before)
-        dq = q_safe - q_nom
         correction = math.sqrt(dq @ dq)
         self.last_report = FilterReport(
             q_dot_nominal=q_nom, q_dot_ref=q_ref, q_dot_safe=q_safe, v_a=self.admittance.v_a,
