@@ -49,7 +49,7 @@ __all__ = [
 #: Distances below this [m] are treated as this distance in the repulsive potential (finite force).
 D_FLOOR = 1e-3
 
-_RHS: dict[int, np.ndarray] = {}  # [0 | I] right-hand sides of dls_solve's LU solve, by size
+_EYE: dict[int, np.ndarray] = {}  # identity right-hand sides of dls_solve's LU solve, by size
 
 
 def repulsive_potential(p: np.ndarray, p_obs: np.ndarray, K_rep: float, D_star: float) -> float:
@@ -85,23 +85,21 @@ def dls_solve(J: np.ndarray, v: np.ndarray, threshold: float, damping: float) ->
     threshold)^2)`` when the smallest singular value ``s_min < threshold`` and 0 otherwise, so far
     from singularities this is the exact Moore-Penrose pseudo-inverse.
 
-    Fast path (square ``J``): one LU solve gives ``J^-1 [v, I]``; since ``s_min = 1 /
+    Fast path (square ``J``): one LU solve gives ``J^-1``; since ``s_min = 1 /
     ||J^-1||_2 >= 1 / ||J^-1||_F``, a Frobenius norm ``<= 1 / threshold`` proves
     ``s_min >= threshold`` (no damping), and then ``J^+ v = J^-1 v`` exactly (up to rounding).
     Otherwise (possibly near a singularity, or not square) the SVD below decides.
     """
     m, n = J.shape
     if m == n:
-        template = _RHS.get(n)
-        if template is None:
-            template = _RHS[n] = np.asfortranarray(np.hstack((np.zeros((n, 1)), np.eye(n))))
-        rhs = template.copy(order="F")
-        rhs[:, 0] = v
-        _lu, _piv, X, info = _dgesv(J, rhs, overwrite_a=0, overwrite_b=1)
+        eye = _EYE.get(n)
+        if eye is None:
+            eye = _EYE[n] = np.asfortranarray(np.eye(n))
+        _lu, _piv, Ji, info = _dgesv(J, eye, overwrite_a=0, overwrite_b=0)
         if info == 0:
-            Ji = X[:, 1:].ravel(order="K")  # a view (Fortran order)
-            if threshold <= 0.0 or float(Ji @ Ji) * (threshold * threshold) <= 1.0:
-                return X[:, 0].copy()
+            f = Ji.ravel(order="K")  # a view
+            if threshold <= 0.0 or float(f @ f) * (threshold * threshold) <= 1.0:
+                return Ji @ v
     U, s, Vt, info = _dgesdd(J, full_matrices=0)
     if info != 0:  # LAPACK did not converge (non-finite J): no admittance motion
         return np.zeros(J.shape[1])

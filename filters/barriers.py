@@ -17,6 +17,8 @@ import numpy as np
 
 __all__ = ["Barrier", "GoalBarrier", "JointLimitBarrier", "ObstacleBarrier"]
 
+_add_reduce = np.add.reduce
+
 
 class Barrier:
     """Base class: ``name``, ``alpha`` gain and the row-writing machinery."""
@@ -88,6 +90,17 @@ class ObstacleBarrier(Barrier):
         diff = state.points - state.obstacle_pos
         return self.xi_s * (np.sum(diff * diff, axis=1) - (self.D_min + state.point_radii) ** 2)
 
+    def barrier_and_sq(self, state) -> tuple[np.ndarray, np.ndarray]:
+        """``(h, ||c_i - p_obs||^2)`` (k,), (k,) in one pass."""
+        diff = state.points - state.obstacle_pos
+        diff *= diff
+        sq = _add_reduce(diff, 1)
+        rr = state.point_radii + self.D_min
+        rr *= rr
+        h = sq - rr
+        h *= self.xi_s
+        return h, sq
+
     def compute_jacobian(self, state) -> np.ndarray:
         diff = state.points - state.obstacle_pos  # (k, 3)
         return 2.0 * self.xi_s * np.matmul(diff[:, None, :], state.point_jacobians)[:, 0, :]
@@ -98,17 +111,18 @@ class ObstacleBarrier(Barrier):
 
     def write_rows(self, state, G_out, h_out):
         diff = state.points - state.obstacle_pos  # (k, 3)
-        c = 2.0 * self.xi_s
         if G_out is not self._G_cache:  # the assembler passes the same views every step
             self._G_cache, self._G_3d = G_out, G_out[:, None, :]
-        np.matmul(diff[:, None, :], state.point_jacobians, out=self._G_3d)
-        G_out *= -c
+        g = diff * (-2.0 * self.xi_s)  # -dh/dc_i, so G and dh/dt come out of one product each
+        np.matmul(g[:, None, :], state.point_jacobians, out=self._G_3d)
+        sq = diff * diff
+        sq = _add_reduce(sq, 1)  # ||c_i - p_obs||^2
+        self.last_sq = sq
         rr = state.point_radii + self.D_min
         rr *= rr
-        h = np.einsum("ij,ij->i", diff, diff)
-        h -= rr
+        h = sq - rr
         h *= self.xi_s
-        np.multiply(diff @ state.obstacle_vel, -c, out=h_out)
+        np.dot(g, state.obstacle_vel, out=h_out)
         if self.alpha == 1.0:
             h_out += h
         else:
@@ -121,6 +135,7 @@ class ObstacleBarrier(Barrier):
         state = self.__dict__.copy()
         state.pop("_G_cache", None)
         state.pop("_G_3d", None)
+        state.pop("last_sq", None)
         return state
 
 

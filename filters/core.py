@@ -59,6 +59,7 @@ from .tank import EnergyTank
 __all__ = ["FilterReport", "SafetyFilter"]
 
 _add_reduce = np.add.reduce  # a sum without ndarray.sum's Python-level wrapper
+_min_reduce = np.minimum.reduce
 
 _STATE_FIELDS = ("q", "p", "J", "points", "point_jacobians", "point_radii", "obstacle_pos",
                  "obstacle_vel")
@@ -274,9 +275,14 @@ class SafetyFilter:
         ``cbf["tank"] = T - eps`` for the current tank energy (used by the wrapper on the state
         after the environment's step).
         """
-        h_obs = self.barriers["obstacle"].compute_barrier(state)
+        obstacle = self.barriers["obstacle"]
+        sq = None
+        if type(obstacle) is ObstacleBarrier:  # h and the squared distances in one pass
+            h_obs, sq = obstacle.barrier_and_sq(state)
+        else:
+            h_obs = obstacle.compute_barrier(state)
         h_jl = self.barriers["joint_limits"].compute_barrier(state)
-        return self._summarise(state, h_obs, h_jl, self._h_goal(state), self.tank.energy)
+        return self._summarise(state, h_obs, h_jl, self._h_goal(state), self.tank.energy, sq)
 
     def _h_goal(self, state) -> float:
         """``-xi_p ||p - p_goal||^2`` (scalar arithmetic: cheaper than numpy on (3,) arrays)."""
@@ -285,14 +291,19 @@ class SafetyFilter:
         ex, ey, ez = px - gx, py - gy, pz - gz
         return -self.config.xi_p * (ex * ex + ey * ey + ez * ez)
 
-    def _summarise(self, state, h_obs, h_jl, h_goal, T):
+    def _summarise(self, state, h_obs, h_jl, h_goal, T, sq=None):
+        """``sq``: the squared distances ``||c_i - p_obs||^2`` if known (else from ``h_obs``)."""
         cfg = self.config
         r = state.point_radii
-        # ||c_i - p_obs||^2 recovered from h_i, so the distance costs no second pass
-        d2 = h_obs / cfg.xi_s + (cfg.D_min + r) ** 2
-        dist = float((np.sqrt(np.maximum(d2, 0.0)) - r).min())
-        h_jl_min = float(h_jl.min())
-        cbf = {"obstacle": float(h_obs.min()), "joint_limits": h_jl_min, "goal": h_goal,
+        if sq is None:
+            # ||c_i - p_obs||^2 recovered from h_i, so the distance costs no second pass
+            sq = h_obs / cfg.xi_s + (cfg.D_min + r) ** 2
+            np.maximum(sq, 0.0, out=sq)
+        d = np.sqrt(sq)
+        d -= r
+        dist = float(_min_reduce(d))
+        h_jl_min = float(_min_reduce(h_jl))
+        cbf = {"obstacle": float(_min_reduce(h_obs)), "joint_limits": h_jl_min, "goal": h_goal,
                "tank": T - cfg.eps}
         violation = {
             "obstacle": dist < cfg.D_min,
@@ -379,8 +390,11 @@ class SafetyFilter:
             status = solver_status  # the solver says it did not solve: its x is not trusted
         asm = self._assembler
         L = asm.layout
-        if status == "solved" and not self._no_worse_than_stopping(problem, x, W, q_ref):
-            status = "suboptimal"
+        objective = math.nan
+        if status == "solved":
+            objective = objective_value(x, n, W, q_ref, asm.slack_weights)
+            if not self._no_worse_than_stopping(problem, x, W, q_ref, objective):
+                status = "suboptimal"
         if status == "solved":
             q_safe = np.maximum(x[:n], asm.lb_q)
             np.minimum(q_safe, asm.ub_q, out=q_safe)
@@ -392,7 +406,6 @@ class SafetyFilter:
                     q_safe *= rhs / -flow
                 passivity_active = flow <= -rhs + cfg.residual_tol and bool(a.any())
             slack = asm.slack_max(x)
-            objective = objective_value(x, n, W, q_ref, asm.slack_weights)
             fallback = False
         else:
             q_safe = np.zeros(n)
@@ -409,8 +422,9 @@ class SafetyFilter:
         self._q_dot_prev = q_safe
 
         h_goal = float(values["goal"][0]) if "goal" in values else self._h_goal(state)
-        cbf, violation, cost, dist = self._summarise(state, values["obstacle"],
-                                                     values["joint_limits"], h_goal, T_before)
+        cbf, violation, cost, dist = self._summarise(
+            state, values["obstacle"], values["joint_limits"], h_goal, T_before,
+            getattr(self.barriers["obstacle"], "last_sq", None))
         correction = math.sqrt(dq @ dq)
         self.last_report = FilterReport(
             q_dot_nominal=q_nom, q_dot_ref=q_ref, q_dot_safe=q_safe, v_a=self.admittance.v_a,
@@ -425,26 +439,21 @@ class SafetyFilter:
         self.last_report.step_time_s = time.perf_counter() - t_start
         return q_safe.copy()
 
-    def _no_worse_than_stopping(self, problem, x, W, q_ref) -> bool:
+    def _no_worse_than_stopping(self, problem, x, W, q_ref, f_x: float | None = None) -> bool:
         """The objective at ``x`` is at most that of ``q_dot = 0`` with the smallest slacks it
         needs (``delta = max(0, -h)`` on the soft rows), a feasible point whenever the hard rows
         hold at 0 (True when they do not: no such reference point). Tolerance: every variable off
-        by ``residual_tol`` (an interior-point solver leaves slacks slightly above 0)."""
-        L = self._assembler.layout
-        n = self.n
-        x0 = np.zeros(L.nx)
-        h = problem.h
-        for _name, rows, cols in L.families:
-            if cols is None:
-                if (h[rows] < -self.config.residual_tol).any():
-                    return True  # 0 violates a hard row: nothing to compare with
-            else:
-                np.maximum(-h[rows], 0.0, out=x0[cols])
-        w = self._assembler.slack_weights
-        f_x = objective_value(x, n, W, q_ref, w)
-        f_0 = objective_value(x0, n, W, q_ref, w)
+        by ``residual_tol`` (an interior-point solver leaves slacks slightly above 0).
+        ``problem`` must be the assembler's live problem; ``f_x``: the objective at ``x`` if
+        already known."""
+        asm = self._assembler
         tol = self.config.residual_tol
-        return f_x <= f_0 * (1.0 + 1e-6) + (float(w.sum()) + W * n) * tol * tol + 1e-12
+        f_0 = asm.stop_objective(W, q_ref, tol)
+        if f_0 is None:
+            return True  # 0 violates a hard row: nothing to compare with
+        if f_x is None:
+            f_x = objective_value(x, self.n, W, q_ref, asm.slack_weights)
+        return f_x <= f_0 * (1.0 + 1e-6) + (asm.slack_weight_sum + W * self.n) * tol * tol + 1e-12
 
     def _fallback_step(self, state, q_nom, T_before, status, t_start) -> np.ndarray:
         """Zero velocity for a state the filter cannot use; nothing else changes."""

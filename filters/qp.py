@@ -153,6 +153,18 @@ class QPAssembler:
             self._G_pas = self.G[L.passivity, :n]
         self.lb_q = self.lb[:n]
         self.ub_q = self.ub[:n]
+        # rows of the slack columns in column order, and the hard families' rows (for
+        # stop_objective); slices when contiguous (views, no fancy indexing)
+        soft = [np.arange(r.start, r.stop) for _, r, c in L.families if c is not None]
+        hard = [np.arange(r.start, r.stop) for _, r, c in L.families if c is None]
+        soft_rows = np.concatenate(soft) if soft else np.zeros(0, dtype=int)
+        hard_rows = np.concatenate(hard) if hard else np.zeros(0, dtype=int)
+        if soft_rows.size and (np.diff(soft_rows) == 1).all():
+            self._soft_rows = slice(int(soft_rows[0]), int(soft_rows[-1]) + 1)
+        else:
+            self._soft_rows = soft_rows
+        self._hard_rows = hard_rows if hard_rows.size else None
+        self.slack_weight_sum = float(self.slack_weights.sum())
         #: ``(name, (start, stop))`` per family: its slack entries ``x[start:stop]`` (None: hard)
         self._slack_spans = tuple(
             (name, None if cols is None else (cols.start, cols.stop))
@@ -205,6 +217,17 @@ class QPAssembler:
             if viol <= tol:  # NaN (from a non-finite x) fails this and goes the general way
                 return "solved", (viol if viol > 0.0 else 0.0)
         return check_solution(self.problem, x, tol)
+
+    def stop_objective(self, W: float, q_dot_ref: np.ndarray, tol: float) -> float | None:
+        """Objective of stopping, ``q_dot = 0`` with the smallest slacks it needs (``delta =
+        max(0, -h)`` on the soft rows): ``W ||q_dot_ref||^2 + sum l max(0, -h)^2``; None when 0
+        violates a hard row by more than ``tol`` (no such feasible point)."""
+        h = self.h
+        if self._hard_rows is not None and float(h[self._hard_rows].min()) < -tol:
+            return None
+        d = np.minimum(h[self._soft_rows], 0.0)  # -max(0, -h): the same square
+        d *= d
+        return float(W * (q_dot_ref @ q_dot_ref) + self.slack_weights @ d)
 
     def slack_max(self, x: np.ndarray) -> dict[str, float]:
         """Largest slack of each row family at ``x`` (0.0 for hard families)."""
