@@ -1,0 +1,617 @@
+"""QP solver backends for a dense QP of fixed dimensions, set up once and reused every step.
+
+Every backend solves
+
+    minimize    1/2 x^T P x + q^T x
+    subject to  G x <= h                      (m rows)
+                lb <= x <= ub                 (n bounds; +-inf allowed)
+
+with one call, ``x, status = backend.solve(P, q, G, h, lb, ub)``, where the arrays have the
+shapes fixed at construction (``P (n, n)``, ``q (n,)``, ``G (m, n)``, ``h (m,)``, ``lb, ub (n,)``),
+are float64 and are owned by the caller (who may rewrite them in place between calls).
+``status`` is ``SOLVED`` (the string ``"solved"``) on success, else a short string naming the
+solver's own status; the returned ``x`` then must not be used. The returned ``x`` is the
+backend's own buffer: valid until the next ``solve`` (copy it to keep it).
+
+Backends (``make_backend(name, n, m)``):
+
+| name | what it calls | setup reused |
+|---|---|---|
+| ``"daqp"`` | ``daqp.Model`` (dual active set), slacks as variables | ``update``, warm set |
+| ``"daqp-soft"`` | ``daqp.Model``, slacked rows as DAQP soft constraints | ``update``, warm set |
+| ``"piqp"`` | ``piqp.DenseSolver`` (interior point) | ``update`` |
+| ``"proxqp"`` | ``proxsuite.proxqp.dense.QP`` (proximal ALM) | ``update``, warm start |
+| ``"qpsolvers:<solver>"`` | ``qpsolvers.solve_problem``, any installed solver | no (one-shot) |
+
+The option names each backend passes to its solver are checked against the installed library
+(``check_options``): solvers (PIQP through qpsolvers among them) silently ignore unknown names.
+"""
+
+from __future__ import annotations
+
+import functools
+from ctypes import c_int
+from typing import Any, Protocol
+
+import numpy as np
+
+__all__ = [
+    "DEFAULT_OPTIONS",
+    "SOLVED",
+    "BACKEND_NAMES",
+    "QPBackend",
+    "DaqpBackend",
+    "DaqpSoftBackend",
+    "PiqpBackend",
+    "ProxqpBackend",
+    "QpsolversBackend",
+    "check_options",
+    "known_options",
+    "FilterQPBackend",
+    "make_backend",
+    "max_violation",
+    "register_filter_backends",
+    "slack_structure",
+]
+
+SOLVED = "solved"
+
+#: DAQP's (and ours, for it) stand-in for an infinite bound.
+_DAQP_INF = 1e30
+#: ProxQP's stand-in for an infinite bound (it does not accept inf).
+_PROXQP_INF = 1e20
+
+#: Tolerances that make every solver meet a 1e-6 row check on this project's QPs (conditioning:
+#: slack weights 1e2..1e9). Keys are solver names as qpsolvers spells them; the own-API backends
+#: use the same dicts. Measured by ``scripts/benchmark.py`` (see BENCHMARKS.md).
+DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
+    "daqp": {"primal_tol": 1e-9, "iter_limit": 1000},
+    "piqp": {"eps_abs": 1e-9, "eps_rel": 1e-10, "max_iter": 200},
+    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 1000},
+    "osqp": {
+        "eps_abs": 1e-9,
+        "eps_rel": 0.0,
+        "max_iter": 100_000,
+        "polishing": True,
+        "polish_refine_iter": 10,
+    },
+    "clarabel": {"tol_feas": 1e-10, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10},
+    "quadprog": {},
+}
+
+BACKEND_NAMES = ("daqp", "daqp-soft", "piqp", "proxqp")
+
+
+class QPBackend(Protocol):
+    """What the filter calls: one solve of a QP of fixed shape, setup reused across calls."""
+
+    name: str
+    n: int
+    m: int
+
+    def solve(
+        self,
+        P: np.ndarray,
+        q: np.ndarray,
+        G: np.ndarray,
+        h: np.ndarray,
+        lb: np.ndarray,
+        ub: np.ndarray,
+    ) -> tuple[np.ndarray, str]: ...
+
+
+# --------------------------------------------------------------------------------------------
+# option names
+# --------------------------------------------------------------------------------------------
+
+
+def _public_attributes(obj: Any) -> set[str]:
+    return {a for a in dir(obj) if not a.startswith("_") and not callable(getattr(obj, a))}
+
+
+def known_options(solver: str) -> set[str]:
+    """Option names the installed ``solver`` library really has (qpsolvers spelling of solvers).
+
+    Read from the library itself (its settings object), not from a list written here.
+    """
+    if solver == "daqp":
+        import daqp
+
+        return set(daqp.Model().settings.keys())
+    if solver == "piqp":
+        import piqp
+
+        return _public_attributes(piqp.DenseSolver().settings)
+    if solver == "proxqp":
+        from proxsuite import proxqp
+
+        return _public_attributes(proxqp.dense.QP(1, 0, 0).settings)
+    if solver == "osqp":
+        import osqp
+
+        return _public_attributes(osqp.ext_builtin.OSQPSettings())
+    if solver == "clarabel":
+        import clarabel
+
+        return _public_attributes(clarabel.DefaultSettings())
+    if solver == "quadprog":
+        return set()
+    raise ValueError(f"no option list for solver {solver!r}")
+
+
+def check_options(solver: str, options: dict[str, Any]) -> None:
+    """Raise ``ValueError`` naming any option ``solver`` does not have."""
+    unknown = sorted(set(options) - known_options(solver))
+    if unknown:
+        raise ValueError(
+            f"unknown {solver} option(s) {unknown}; {solver} has {sorted(known_options(solver))}"
+        )
+
+
+def _options(solver: str, options: dict[str, Any] | None) -> dict[str, Any]:
+    merged = dict(DEFAULT_OPTIONS.get(solver, {}))
+    if options:
+        merged.update(options)
+    check_options(solver, merged)
+    return merged
+
+
+def max_violation(
+    x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray
+) -> float:
+    """Largest violation of ``G x <= h`` and ``lb <= x <= ub`` (0.0 when all hold)."""
+    v = 0.0
+    if G.shape[0]:
+        v = max(v, float(np.max(G @ x - h)))
+    return max(v, float(np.max(lb - x)), float(np.max(x - ub)))
+
+
+def _row_norms(G: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``||G_i||`` into ``out``; a zero row gets 1 (it is kept as it is)."""
+    np.einsum("ij,ij->i", G, G, out=out)
+    np.sqrt(out, out=out)
+    out[out == 0.0] = 1.0
+    return out
+
+
+def _check_shapes(n: int, m: int) -> None:
+    if n < 1 or m < 0:
+        raise ValueError(f"QP dimensions must be n >= 1 and m >= 0, got n={n}, m={m}")
+
+
+# --------------------------------------------------------------------------------------------
+# DAQP
+# --------------------------------------------------------------------------------------------
+
+
+class DaqpBackend:
+    """DAQP's ``Model`` with the slacks as explicit variables.
+
+    The bounds go first in DAQP's constraint list (``bupper = [ub; h]``, ``blower = [lb; -inf]``),
+    the rows after. ``Model.update`` copies the new data and refreshes DAQP's internal LDP form
+    (one Cholesky of P); the active set of the previous step is the warm start of the next.
+
+    ``scale_rows`` (default on): each row ``G_i x <= h_i`` is passed divided by ``||G_i||``
+    (the same half-space). DAQP does not rescale rows itself and declares a row whose
+    ``||G_i P^-1/2||^2`` is below its ``zero_tol`` (1e-11) linearly dependent: a hard row with
+    coefficients ~1e-5 against ``P ~ 1e4`` is then ignored (measured: violated by 2e-5).
+    """
+
+    name = "daqp"
+
+    def __init__(
+        self, n: int, m: int, options: dict[str, Any] | None = None, scale_rows: bool = True
+    ) -> None:
+        import daqp
+
+        _check_shapes(n, m)
+        self.n, self.m = n, m
+        self.options = _options("daqp", options)
+        self.scale_rows = scale_rows
+        self._G = np.empty((m, n))
+        self._s = np.empty(m)
+        self._model = daqp.Model()
+        self._bupper = np.empty(n + m)
+        self._blower = np.empty(n + m)
+        self._blower[n:] = -_DAQP_INF
+        self._sense = np.zeros(n + m, dtype=c_int)
+        self._ready = False
+        self.x = np.zeros(n)
+        self.iterations = 0
+
+    def solve(self, P, q, G, h, lb, ub):  # noqa: D102 (QPBackend)
+        n = self.n
+        bu = self._bupper
+        np.clip(ub, -_DAQP_INF, _DAQP_INF, out=bu[:n])
+        np.clip(lb, -_DAQP_INF, _DAQP_INF, out=self._blower[:n])
+        if self.scale_rows:
+            s = _row_norms(G, self._s)
+            np.divide(G, s[:, None], out=self._G)
+            np.divide(h, s, out=bu[n:])
+            G = self._G
+        else:
+            bu[n:] = h
+        np.clip(bu[n:], -_DAQP_INF, _DAQP_INF, out=bu[n:])
+        model = self._model
+        if self._ready:
+            flag = model.update(H=P, f=q, A=G, bupper=self._bupper, blower=self._blower)
+        else:
+            flag, _ = model.setup(P, q, G, self._bupper, self._blower, self._sense)
+            model.settings = self.options
+            self._ready = flag >= 0
+        if flag < 0:
+            self._ready = False  # set up from scratch next time
+            return self.x, f"daqp:setup {flag}"
+        x, _, exitflag, info = model.solve()
+        self.iterations = info["iterations"]
+        if exitflag <= 0:
+            self._ready = False  # a failed solve can leave a bad working set: start clean
+            return self.x, f"daqp:{exitflag}"
+        self.x[:] = x
+        return self.x, SOLVED
+
+
+class DaqpSoftBackend:
+    """DAQP's ``Model`` with the slacked rows as DAQP soft constraints: no slack columns.
+
+    The caller's problem has ``x = [z (n - k); delta (k)]``; slack ``delta_j`` appears only in
+    row ``slack_rows[j]`` of ``G`` with coefficient -1, in ``P`` only on its diagonal
+    (``P_jj = 2 l_j``), not in ``q``, with ``lb_j`` 0 or -inf and ``ub_j`` +inf. Then
+    ``delta_j = max(0, G_i z - h_i)`` at the optimum and the problem equals
+    ``min 1/2 z'Hz + f'z + sum_j l_j max(0, a_j z - b_j)^2`` over ``z`` alone, which is what
+    DAQP's soft constraints solve: with per-row weights (``Model.soft_weights``) DAQP penalises a
+    soft row's violation ``s`` by ``s^2 / (2 rho)`` (measured, see the tests), so
+    ``rho_j = 1 / P_jj``. The slacks are rebuilt from ``z``.
+    ``scale_rows`` as in :class:`DaqpBackend` (a soft row divided by ``s_j = ||a_j||`` has
+    violation ``delta_j / s_j``, hence ``rho_j = 1 / (P_jj s_j^2)``).
+    """
+
+    name = "daqp-soft"
+
+    def __init__(
+        self,
+        n: int,
+        m: int,
+        slack_rows: np.ndarray | list[int],
+        options: dict[str, Any] | None = None,
+        scale_rows: bool = True,
+    ) -> None:
+        import daqp
+
+        _check_shapes(n, m)
+        rows = np.asarray(slack_rows, dtype=np.intp)
+        k = rows.size
+        if k > n - 1 or (k and (rows.min() < 0 or rows.max() >= m)) or np.unique(rows).size != k:
+            raise ValueError(
+                f"slack_rows must be distinct rows of G (m={m}), at most n-1, got {rows}"
+            )
+        self.n, self.m, self.k = n, m, k
+        self.nz = n - k
+        self.slack_rows = rows
+        self.slack_cols = np.arange(self.nz, n)
+        self.options = _options("daqp", options)
+        self.scale_rows = scale_rows
+        self._model = daqp.Model()
+        nz = self.nz
+        self._bupper = np.empty(nz + m)
+        self._blower = np.empty(nz + m)
+        self._blower[nz:] = -_DAQP_INF
+        self._sense = np.zeros(nz + m, dtype=c_int)
+        self._soft_idx = nz + rows  # soft rows in DAQP's list (bounds first)
+        self._sense[self._soft_idx] = 8  # DAQP_SOFT
+        self._rho = np.ones(nz + m)  # bounds and hard rows: unused
+        self._H = np.empty((nz, nz))
+        self._f = np.empty(nz)
+        self._A = np.empty((m, nz))
+        self._As = np.empty((m, nz))  # scaled rows
+        self._s = np.ones(m)
+        self._ready = False
+        self.x = np.zeros(n)
+        self.iterations = 0
+
+    def solve(self, P, q, G, h, lb, ub):  # noqa: D102 (QPBackend)
+        nz, rows, cols = self.nz, self.slack_rows, self.slack_cols
+        H, A = self._H, self._A
+        H[:] = P[:nz, :nz]
+        self._f[:] = q[:nz]
+        A[:] = G[:, :nz]
+        bu = self._bupper
+        np.clip(ub[:nz], -_DAQP_INF, _DAQP_INF, out=bu[:nz])
+        np.clip(lb[:nz], -_DAQP_INF, _DAQP_INF, out=self._blower[:nz])
+        rho = self._rho
+        if self.scale_rows:
+            s = _row_norms(A, self._s)
+            np.divide(A, s[:, None], out=self._As)
+            np.divide(h, s, out=bu[nz:])
+            A_solver = self._As
+            # rho_j = 1 / (P_jj s_j^2): DAQP's s'^2 / (2 rho) with s' = delta / s_j is l_j delta^2
+            ss = s[rows]
+            rho[self._soft_idx] = 1.0 / (np.diagonal(P)[cols] * ss * ss)
+        else:
+            bu[nz:] = h
+            A_solver = A
+            rho[self._soft_idx] = 1.0 / np.diagonal(P)[cols]
+        np.clip(bu[nz:], -_DAQP_INF, _DAQP_INF, out=bu[nz:])
+        model = self._model
+        if self._ready:
+            flag = model.update(H=H, f=self._f, A=A_solver, bupper=bu, blower=self._blower)
+        else:
+            flag, _ = model.setup(H, self._f, A_solver, bu, self._blower, self._sense)
+            model.settings = self.options
+            self._ready = flag >= 0
+        if flag < 0:
+            self._ready = False
+            return self.x, f"daqp:setup {flag}"
+        model.soft_weights(rho_u=rho)
+        z, _, exitflag, info = model.solve()
+        self.iterations = info["iterations"]
+        if exitflag <= 0:
+            self._ready = False
+            return self.x, f"daqp:{exitflag}"
+        x = self.x
+        x[:nz] = z
+        # delta_j = max(lb_j, a_j z - b_j) (lb_j is 0 or -inf; the row's own -1 coefficient)
+        np.maximum(A[rows] @ z - h[rows], 0.0, out=x[nz:])
+        return x, SOLVED
+
+
+# --------------------------------------------------------------------------------------------
+# PIQP
+# --------------------------------------------------------------------------------------------
+
+
+class PiqpBackend:
+    """PIQP's dense interior-point solver, ``setup`` once, ``update`` each step.
+
+    PIQP reads ``P``'s upper triangle and wants column-major matrices: the caller's (row-major)
+    ``G`` is copied into a column-major buffer, ``P`` (symmetric) is passed transposed, free.
+    """
+
+    name = "piqp"
+
+    def __init__(self, n: int, m: int, options: dict[str, Any] | None = None) -> None:
+        import piqp
+
+        _check_shapes(n, m)
+        self.n, self.m = n, m
+        self.options = _options("piqp", options)
+        self._piqp = piqp
+        self._solver = self._new_solver()
+        self._G = np.zeros((m, n), order="F")
+        self._ready = False
+        self.x = np.zeros(n)
+        self.iterations = 0
+
+    def _new_solver(self):
+        solver = self._piqp.DenseSolver()
+        for key, value in self.options.items():
+            setattr(solver.settings, key, value)
+        return solver
+
+    def solve(self, P, q, G, h, lb, ub):  # noqa: D102 (QPBackend)
+        self._G[:] = G
+        Pt = P.T if P.flags.c_contiguous else P  # symmetric: P.T is P, column-major
+        solver = self._solver
+        if self._ready:
+            solver.update(P=Pt, c=q, G=self._G, h_u=h, x_l=lb, x_u=ub)
+        else:
+            solver.setup(Pt, q, None, None, self._G, None, h, lb, ub)
+            self._ready = True
+        status = solver.solve()
+        result = solver.result
+        self.iterations = result.info.iter
+        if status != self._piqp.PIQP_SOLVED:
+            self._solver = self._new_solver()  # a failed solve may leave a bad state
+            self._ready = False
+            return self.x, f"piqp:{status.name}"
+        self.x[:] = result.x
+        return self.x, SOLVED
+
+
+# --------------------------------------------------------------------------------------------
+# ProxQP
+# --------------------------------------------------------------------------------------------
+
+
+class ProxqpBackend:
+    """ProxQP dense (``proxsuite.proxqp.dense.QP``) with box constraints, ``update`` and warm start.
+
+    Rows as ``l <= C x <= u`` with ``l = -1e20`` (ProxQP's infinity), bounds as its box
+    constraints; each step starts from the previous step's primal-dual solution.
+    """
+
+    name = "proxqp"
+
+    def __init__(self, n: int, m: int, options: dict[str, Any] | None = None) -> None:
+        from proxsuite import proxqp
+
+        _check_shapes(n, m)
+        self.n, self.m = n, m
+        self.options = _options("proxqp", options)
+        self._proxqp = proxqp
+        self._qp = self._new_qp()
+        self._l = np.full(m, -_PROXQP_INF)
+        self._u = np.empty(m)
+        self._lb = np.empty(n)
+        self._ub = np.empty(n)
+        self._ready = False
+        self.x = np.zeros(n)
+        self.iterations = 0
+
+    def _new_qp(self):
+        proxqp = self._proxqp
+        qp = proxqp.dense.QP(self.n, 0, self.m, True)
+        for key, value in self.options.items():
+            setattr(qp.settings, key, value)
+        qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        return qp
+
+    def solve(self, P, q, G, h, lb, ub):  # noqa: D102 (QPBackend)
+        np.clip(h, -_PROXQP_INF, _PROXQP_INF, out=self._u)
+        np.clip(lb, -_PROXQP_INF, _PROXQP_INF, out=self._lb)
+        np.clip(ub, -_PROXQP_INF, _PROXQP_INF, out=self._ub)
+        qp = self._qp
+        if self._ready:
+            qp.update(P, q, None, None, G, self._l, self._u, self._lb, self._ub)
+        else:
+            qp.init(P, q, None, None, G, self._l, self._u, self._lb, self._ub)
+            self._ready = True
+        qp.solve()
+        info = qp.results.info
+        self.iterations = info.iter
+        if info.status != self._proxqp.QPSolverOutput.PROXQP_SOLVED:
+            self._qp = self._new_qp()
+            self._ready = False
+            return self.x, f"proxqp:{info.status.name}"
+        self.x[:] = qp.results.x
+        return self.x, SOLVED
+
+
+# --------------------------------------------------------------------------------------------
+# qpsolvers (any solver, one-shot)
+# --------------------------------------------------------------------------------------------
+
+
+class QpsolversBackend:
+    """``qpsolvers.solve_problem`` with any installed solver: no setup reused (reference path)."""
+
+    def __init__(self, solver: str, n: int, m: int, options: dict[str, Any] | None = None) -> None:
+        import qpsolvers
+
+        _check_shapes(n, m)
+        if solver not in qpsolvers.available_solvers:
+            raise ValueError(
+                f"solver {solver!r} is not available; "
+                f"installed: {sorted(qpsolvers.available_solvers)}"
+            )
+        self.solver = solver
+        self.name = f"qpsolvers:{solver}"
+        self.n, self.m = n, m
+        self.options = _options(solver, options)
+        self._qpsolvers = qpsolvers
+        self.x = np.zeros(n)
+        self.solution = None
+
+    def solve(self, P, q, G, h, lb, ub):  # noqa: D102 (QPBackend)
+        qpsolvers = self._qpsolvers
+        problem = qpsolvers.Problem(P, q, G, h, None, None, lb, ub)
+        try:
+            solution = qpsolvers.solve_problem(problem, solver=self.solver, **self.options)
+        except Exception as exc:  # noqa: BLE001 (a solver's own error is a failed solve)
+            return self.x, f"{self.name}:{type(exc).__name__}"
+        self.solution = solution
+        if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x)):
+            return self.x, f"{self.name}:not found"
+        self.x[:] = solution.x
+        return self.x, SOLVED
+
+
+# --------------------------------------------------------------------------------------------
+
+
+def make_backend(
+    name: str,
+    n: int,
+    m: int,
+    options: dict[str, Any] | None = None,
+    slack_rows: np.ndarray | list[int] | None = None,
+) -> QPBackend:
+    """The backend ``name`` (see the module docstring) for a QP of ``n`` variables, ``m`` rows.
+
+    ``slack_rows`` is for ``"daqp-soft"`` only.
+    """
+    if name.startswith("qpsolvers:"):
+        return QpsolversBackend(name.split(":", 1)[1], n, m, options)
+    if name == "daqp":
+        return DaqpBackend(n, m, options)
+    if name == "daqp-soft":
+        if slack_rows is None:
+            raise ValueError("backend 'daqp-soft' needs slack_rows (the row of each slack column)")
+        return DaqpSoftBackend(n, m, slack_rows, options)
+    if name == "piqp":
+        return PiqpBackend(n, m, options)
+    if name == "proxqp":
+        return ProxqpBackend(n, m, options)
+    raise ValueError(
+        f"unknown QP backend {name!r}; choose one of {list(BACKEND_NAMES)} or 'qpsolvers:<solver>'"
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# the filter's side: filters.qp's backend protocol ``solve(problem) -> (x | None, status)``
+# --------------------------------------------------------------------------------------------
+
+
+def slack_structure(problem) -> np.ndarray:
+    """Row of ``G`` of each slack column of a filter QP (``x = [q_dot; delta]``), in column order.
+
+    A slack column is one with bounds ``[0 or -inf, +inf]`` and a single nonzero, -1, in ``G``
+    (``filters.qp.QPAssembler`` writes exactly that); the ``q_dot`` columns have finite bounds.
+    Raises ``ValueError`` if the slack columns are not the trailing ones.
+    """
+    G, lb, ub = problem.G, problem.lb, problem.ub
+    is_slack = np.isinf(ub) & ((lb == 0.0) | np.isneginf(lb))
+    is_slack &= (np.count_nonzero(G, axis=0) == 1) & (G.min(axis=0) == -1.0)
+    cols = np.flatnonzero(is_slack)
+    k = cols.size
+    if k and not np.array_equal(cols, np.arange(G.shape[1] - k, G.shape[1])):
+        raise ValueError(f"slack columns must be the last ones of x, found {cols}")
+    return np.argmin(G[:, cols], axis=0) if k else np.zeros(0, dtype=np.intp)
+
+
+class FilterQPBackend:
+    """One of this module's backends behind ``filters.qp``'s backend protocol.
+
+    ``solve(problem)`` takes the assembler's live ``qpsolvers.Problem`` (its arrays preallocated
+    and rewritten in place each step) and returns ``(x, "solved")`` or ``(None, status)``. The
+    fixed-shape backend is built on the first call and again only when the shape changes (a
+    different number of obstacle points); ``x`` is the backend's buffer, valid until the next call.
+    """
+
+    def __init__(self, name: str, options: dict[str, Any] | None = None) -> None:
+        if name not in BACKEND_NAMES:
+            raise ValueError(f"unknown fast QP backend {name!r}; choose from {list(BACKEND_NAMES)}")
+        self.name = name
+        self.options = _options(_solver_of(name), options)  # checked now, not at the first step
+        self._inner: QPBackend | None = None
+        self._shape: tuple[int, int] | None = None
+
+    def solve(self, problem) -> tuple[np.ndarray | None, str]:
+        G = problem.G
+        shape = G.shape
+        inner = self._inner
+        if shape != self._shape or inner is None:
+            rows = slack_structure(problem) if self.name == "daqp-soft" else None
+            inner = self._inner = make_backend(self.name, shape[1], shape[0], self.options, rows)
+            self._shape = shape
+        x, status = inner.solve(problem.P, problem.q, G, problem.h, problem.lb, problem.ub)
+        if status is SOLVED:
+            return x, status
+        return None, status
+
+
+def _solver_of(name: str) -> str:
+    return "daqp" if name.startswith("daqp") else name
+
+
+def register_filter_backends(registry: dict | None = None) -> None:
+    """Register the fast paths and the ``"qpsolvers:<solver>"`` names with the filter.
+
+    ``"daqp"``, ``"daqp-soft"``, ``"piqp"``, ``"proxqp"``: :class:`FilterQPBackend` (own API,
+    setup reused); ``"qpsolvers:<solver>"`` for every solver qpsolvers has here:
+    ``filters.qp.QpsolversBackend`` with :data:`DEFAULT_OPTIONS`. Other plain names (``"osqp"``,
+    ``"clarabel"``, ``"quadprog"``, ...) stay qpsolvers names, as before.
+    """
+    import qpsolvers
+
+    from .qp import SOLVER_BACKENDS, QpsolversBackend
+
+    reg = SOLVER_BACKENDS if registry is None else registry
+    for name in BACKEND_NAMES:
+        reg[name] = functools.partial(FilterQPBackend, name)
+    for solver in qpsolvers.available_solvers:
+        reg[f"qpsolvers:{solver}"] = functools.partial(_qpsolvers_backend, solver, QpsolversBackend)
+
+
+def _qpsolvers_backend(solver: str, cls, options: dict[str, Any] | None):
+    return cls(solver, _options(solver, options) if solver in DEFAULT_OPTIONS else options)
