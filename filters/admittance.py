@@ -66,13 +66,19 @@ def repulsive_force(p: np.ndarray, p_obs: np.ndarray, K_rep: float, D_star: floa
     Zero for ``d >= D*``; ``d`` is floored at :data:`D_FLOOR` so the force stays finite (its
     direction is then undefined at ``d = 0`` exactly and the force is zero).
     """
+    F = _repulsive(p, p_obs, K_rep, D_star)
+    return np.zeros(3) if F is None else F
+
+
+def _repulsive(p: np.ndarray, p_obs: np.ndarray, K_rep: float, D_star: float):
+    """:func:`repulsive_force`, or None where it is zero."""
     # scalar arithmetic: a few numpy calls on (3,) arrays cost more than the maths
     px, py, pz = p.tolist()
     ox, oy, oz = p_obs.tolist()
     dx, dy, dz = px - ox, py - oy, pz - oz
     d_true = math.sqrt(dx * dx + dy * dy + dz * dz)
     if d_true >= D_star or d_true == 0.0:
-        return np.zeros(3)
+        return None
     d = max(d_true, D_FLOOR)
     c = K_rep * (1.0 / d - 1.0 / D_star) / (d * d * d_true)
     return np.array((c * dx, c * dy, c * dz))
@@ -174,12 +180,14 @@ class VariableAdmittance:
         self.dls_damping = float(dls_damping)
         self.v_a = np.zeros(6)
         self.F_rep = np.zeros(3)
+        self._rep_nonzero = False  # F_rep != 0
         self._den_dt = math.nan  # dt of the cached denominator M + dt D (constant gains)
         self._den = None
 
     def reset(self) -> None:
         self.v_a[:] = 0.0
         self.F_rep[:] = 0.0
+        self._rep_nonzero = False
 
     def gains(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """``(M(t), D(t))`` (6,), (6,)."""
@@ -192,14 +200,15 @@ class VariableAdmittance:
                   p_obs: np.ndarray) -> np.ndarray:
         """One semi-implicit step with the (finite) wrench ``F_e`` (6,); returns the new ``v_a``."""
         M, D = self.gains(t)
-        if self.K_rep > 0.0:
-            F_rep = repulsive_force(p, p_obs, self.K_rep, self.D_star)
-            self.F_rep = F_rep
-            rep = F_rep.any()
-        else:
-            if self.F_rep.any():
-                self.F_rep = np.zeros(3)
+        F_rep = _repulsive(p, p_obs, self.K_rep, self.D_star) if self.K_rep > 0.0 else None
+        if F_rep is None:
             rep = False
+            if self._rep_nonzero:
+                self.F_rep = np.zeros(3)
+        else:
+            self.F_rep = F_rep
+            rep = True
+        self._rep_nonzero = rep
         rhs = M * self.v_a
         rhs += dt * F_e
         if rep:  # adding dt * 0 changes nothing: skipped
@@ -217,7 +226,7 @@ class VariableAdmittance:
 
     def joint_velocity(self, J: np.ndarray) -> np.ndarray:
         """``J^+ v_a`` (n,) [rad/s], zero without computing anything when ``v_a = 0``."""
-        if not self.v_a.any():
+        if not any(self.v_a.tolist()):
             return np.zeros(J.shape[1])
         return dls_solve(J, self.v_a, self.dls_threshold, self.dls_damping)
 

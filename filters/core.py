@@ -251,7 +251,7 @@ class SafetyFilter:
         """``(F for the admittance, F for the tank, dropout)`` (see the module docstring)."""
         F = np.asarray(state.wrench, dtype=float)
         self._wrench_stale = False
-        if math.isfinite(F.sum()):
+        if math.isfinite(sum(F.tolist())):
             n_stale = self.config.wrench_stale_steps
             if n_stale:
                 same = bool((F == self._wrench_last).all()) and self._n_wrench_seen > 0
@@ -299,11 +299,18 @@ class SafetyFilter:
             # ||c_i - p_obs||^2 recovered from h_i, so the distance costs no second pass
             sq = h_obs / cfg.xi_s + (cfg.D_min + r) ** 2
             np.maximum(sq, 0.0, out=sq)
-        d = np.sqrt(sq)
-        d -= r
-        dist = float(_min_reduce(d))
-        h_jl_min = float(_min_reduce(h_jl))
-        cbf = {"obstacle": float(_min_reduce(h_obs)), "joint_limits": h_jl_min, "goal": h_goal,
+        sql, rl, hjl, hob = sq.tolist(), r.tolist(), h_jl.tolist(), h_obs.tolist()
+        if math.isfinite(sum(sql) + sum(rl) + sum(hjl) + sum(hob)):  # Python's min: no NaN
+            dist = min([math.sqrt(v) - ri for v, ri in zip(sql, rl, strict=True)])
+            h_jl_min = min(hjl)
+            h_obs_min = min(hob)
+        else:  # numpy's reductions propagate NaN
+            d = np.sqrt(sq)
+            d -= r
+            dist = float(_min_reduce(d))
+            h_jl_min = float(_min_reduce(h_jl))
+            h_obs_min = float(_min_reduce(h_obs))
+        cbf = {"obstacle": h_obs_min, "joint_limits": h_jl_min, "goal": h_goal,
                "tank": T - cfg.eps}
         violation = {
             "obstacle": dist < cfg.D_min,
@@ -363,7 +370,7 @@ class SafetyFilter:
         q_nom = np.asarray(q_dot_nominal, dtype=float)
         if q_nom.shape != (n,):
             raise FilterInputError(f"q_dot_nominal has shape {q_nom.shape}, expected ({n},)")
-        if not math.isfinite(_add_reduce(q_nom)) and not np.isfinite(q_nom).all():
+        if not math.isfinite(sum(q_nom.tolist())) and not np.isfinite(q_nom).all():
             raise FilterInputError(f"q_dot_nominal is not finite: {q_nom}")
         bad_field = self._check_state(state)
         T_before = self.tank.energy
@@ -376,7 +383,8 @@ class SafetyFilter:
         F_adm, F_tank, dropout = self._wrench(state)
         self.admittance.integrate(state.t, dt, F_adm, state.p, state.obstacle_pos)
         q_ref = q_nom + self.admittance.joint_velocity(J)
-        W = min(1.0 + cfg.kappa * float(F_adm @ F_adm), cfg.W_max)
+        W_raw = 1.0 + cfg.kappa * sum(f * f for f in F_adm.tolist())
+        W = min(W_raw, cfg.W_max)
         a = self.tank.power_coefficients(F_tank, J, dt)
 
         problem, values = self.build(state, q_ref, W, a)
@@ -435,7 +443,7 @@ class SafetyFilter:
             passivity_active=passivity_active, wrench=F_tank, wrench_dropout=dropout,
             solve_time_s=self.last_solve_time_s, n_qp_failures=self.n_qp_failures,
             wrench_stale=self._wrench_stale,
-            wrench_overload=1.0 + cfg.kappa * float(F_adm @ F_adm) > cfg.W_max)
+            wrench_overload=W_raw > cfg.W_max)
         self.last_report.step_time_s = time.perf_counter() - t_start
         return q_safe.copy()
 

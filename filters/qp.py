@@ -42,6 +42,8 @@ __all__ = [
     "objective_value",
 ]
 
+_max_reduce = np.maximum.reduce
+
 #: Options given to solvers through qpsolvers unless the user sets them: tolerances tight enough for
 #: :func:`check_solution` at its default ``tol = 1e-6`` (the first-order solvers' defaults are not).
 DEFAULT_SOLVER_OPTIONS: dict[str, dict[str, Any]] = {
@@ -213,7 +215,7 @@ class QPAssembler:
         if x is not None and x.shape == self.q.shape:
             r = np.dot(self._A, x, out=self._r)
             r -= self._b
-            viol = float(r.max())
+            viol = float(_max_reduce(r))
             if viol <= tol:  # NaN (from a non-finite x) fails this and goes the general way
                 return "solved", (viol if viol > 0.0 else 0.0)
         return check_solution(self.problem, x, tol)

@@ -125,6 +125,7 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 dtype=obs_space.dtype)
         self._state = None
         self._n_clipped = 0
+        self._base = env.unwrapped  # robot_state() without the wrapper chain's lookups
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -139,7 +140,8 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         a = self._validate(action)  # raises before anything changes
         if self._state is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        clipped = bool(np.any(np.abs(a) > 1.0))
+        al = a.tolist()  # six floats: Python's min/max beat three numpy calls
+        clipped = max(al) > 1.0 or min(al) < -1.0
         if clipped:
             a = np.minimum(np.maximum(a, -1.0), 1.0)
             self._n_clipped += 1
@@ -147,7 +149,7 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         q_dot_safe = self.filter.step(self._state, q_dot_nominal)
         report = self.filter.last_report
         obs, reward, terminated, truncated, info = self.env.step(q_dot_safe / self.qd_max)
-        self._state = self.env.unwrapped.robot_state()
+        self._state = self._base.robot_state()
         env_cost = float(info.get("cost", 0.0))
         self._add_state_info(info)
         info["cost"] = max(env_cost, info["cost"])
@@ -188,7 +190,7 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if a.shape != self.qd_max.shape:
             raise ValueError(f"action must have shape {self.qd_max.shape}, got shape {a.shape}")
         a = a.astype(np.float64)
-        if not np.isfinite(a).all():
+        if not math.isfinite(sum(a.tolist())) and not np.isfinite(a).all():
             bad = np.flatnonzero(~np.isfinite(a)).tolist()
             raise ValueError(f"action has non-finite entries (NaN or inf) at indices {bad}: {a}")
         return a
@@ -211,4 +213,9 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_state"] = None  # views into the environment's buffers: reset() after loading
+        state["_base"] = None  # the unpickled env's own unwrapped, set in __setstate__
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._base = self.env.unwrapped
