@@ -210,3 +210,25 @@ def test_check_solution_measures_violations():
     status, viol = check_solution(prob, bad, 1e-6)
     assert status == "residual" and viol >= 1e-3 - 1e-12
     assert check_solution(prob, None, 1e-6)[0] == "not_found"
+
+
+def test_fast_check_equals_check_solution():
+    """``QPAssembler.check`` (one stacked matrix-vector product) gives the status and the largest
+    violation of :func:`check_solution`, on answers that pass and on answers that fail."""
+    f = SafetyFilter(solver="daqp", qdd_max=(5.0,) * 6)
+    rng = np.random.default_rng(4)
+    q = Q_HOME.copy()
+    for k in range(40):
+        s0 = ur10e_state(q)
+        s = ur10e_state(q, obstacle_pos=s0.p + np.array([0.0, 0.3 - 0.005 * k, 0.0]),
+                        obstacle_vel=(0.0, -2.5, 0.0), wrench=(30.0, -10.0, 5.0, 1.0, 0.0, 0.5))
+        u = f.step(s, rng.uniform(-1, 1, 6))
+        asm = f._assembler
+        x = qpsolvers.solve_problem(asm.problem, solver="daqp").x
+        for cand in (x, x + 1e-3, x - rng.uniform(0, 1e-5, x.shape), np.full_like(x, np.nan),
+                     np.full_like(x, np.inf), None, x[:-1]):
+            fast = asm.check(cand, 1e-6)
+            ref = check_solution(asm.problem, cand, 1e-6)
+            assert fast[0] == ref[0]
+            assert fast[1] == pytest.approx(ref[1], abs=1e-12) or fast[1] == ref[1]
+        q = q + s.dt * u
