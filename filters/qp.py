@@ -212,11 +212,12 @@ class QPAssembler:
     def check(self, x: np.ndarray | None, tol: float) -> tuple[str, float]:
         """:func:`check_solution` of the current problem in one matrix-vector product: the same
         status and ``max_violation`` (the general function is used whenever ``x`` fails)."""
-        if x is not None and x.shape == self.q.shape:
+        # finite x only (a non-finite one goes the general way, without a RuntimeWarning)
+        if x is not None and x.shape == self.q.shape and math.isfinite(sum(x.tolist())):
             r = np.dot(self._A, x, out=self._r)
             r -= self._b
             viol = float(_max_reduce(r))
-            if viol <= tol:  # NaN (from a non-finite x) fails this and goes the general way
+            if viol <= tol:
                 return "solved", (viol if viol > 0.0 else 0.0)
         return check_solution(self.problem, x, tol)
 
