@@ -30,8 +30,13 @@ from .qp import (
     available_backends,
     check_solution,
 )
+from .qp_backends import register_filter_backends
 from .state import RobotState
 from .tank import EnergyTank
+
+# the fast paths ("daqp", "daqp-soft", "piqp", "proxqp": own APIs, setup reused) and the
+# "qpsolvers:<solver>" names (filters.qp_backends)
+register_filter_backends()
 
 __all__ = [
     "SOLVER_BACKENDS",

@@ -17,11 +17,15 @@ Backends (``make_backend(name, n, m)``):
 
 | name | what it calls | setup reused |
 |---|---|---|
-| ``"daqp"`` | ``daqp.Model`` (dual active set), slacks as variables | ``update``, warm set |
-| ``"daqp-soft"`` | ``daqp.Model``, slacked rows as DAQP soft constraints | ``update``, warm set |
-| ``"piqp"`` | ``piqp.DenseSolver`` (interior point) | ``update`` |
-| ``"proxqp"`` | ``proxsuite.proxqp.dense.QP`` (proximal ALM) | ``update``, warm start |
+| ``"daqp"`` | ``daqp.Model`` (dual active set), slacks as variables | workspace, ``update`` |
+| ``"daqp-soft"`` | ``daqp.Model``, slacked rows as DAQP soft constraints | workspace, ``update`` |
+| ``"piqp"`` | ``piqp.DenseSolver`` (interior point) | solver object |
+| ``"proxqp"`` | ``proxsuite.proxqp.dense.QP`` (proximal ALM) | model object |
 | ``"qpsolvers:<solver>"`` | ``qpsolvers.solve_problem``, any installed solver | no (one-shot) |
+
+Each backend takes ``warm_start`` (default off: every answer depends on that step's data only,
+so runs are reproducible bit for bit whatever came before, e.g. after unpickling a filter;
+``True``: DAQP's previous active set, PIQP's ``update``, ProxQP's previous solution).
 
 The option names each backend passes to its solver are checked against the installed library
 (``check_options``): solvers (PIQP through qpsolvers among them) silently ignore unknown names.
@@ -66,7 +70,7 @@ _PROXQP_INF = 1e20
 #: use the same dicts. Measured by ``scripts/benchmark.py`` (see BENCHMARKS.md).
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
     "daqp": {"primal_tol": 1e-9, "iter_limit": 1000},
-    "piqp": {"eps_abs": 1e-9, "eps_rel": 1e-10, "max_iter": 200},
+    "piqp": {"eps_abs": 1e-9, "eps_rel": 1e-10},
     "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 1000},
     "osqp": {
         "eps_abs": 1e-9,
@@ -166,11 +170,15 @@ def max_violation(
     return max(v, float(np.max(lb - x)), float(np.max(x - ub)))
 
 
+_minimum, _maximum, _divide = np.minimum, np.maximum, np.divide
+
+
 def _row_norms(G: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``||G_i||`` into ``out``; a zero row gets 1 (it is kept as it is)."""
+    """``max(||G_i||, 1e-150)`` into ``out``: a zero row stays zero once divided and its bound
+    becomes +-huge (the row is void, or infeasible as it was if ``h < 0``)."""
     np.einsum("ij,ij->i", G, G, out=out)
     np.sqrt(out, out=out)
-    out[out == 0.0] = 1.0
+    _maximum(out, 1e-150, out=out)
     return out
 
 
@@ -189,7 +197,10 @@ class DaqpBackend:
 
     The bounds go first in DAQP's constraint list (``bupper = [ub; h]``, ``blower = [lb; -inf]``),
     the rows after. ``Model.update`` copies the new data and refreshes DAQP's internal LDP form
-    (one Cholesky of P); the active set of the previous step is the warm start of the next.
+    (one Cholesky of P). ``warm_start=True`` starts each solve from the previous step's active
+    set; off (the default), each solve starts from the empty set, so the answer depends on this
+    step's data only (bit for bit: a pickled and restored filter continues identically) and costs
+    the same on this project's QPs (measured: 15.1 vs 15.6 us median).
 
     ``scale_rows`` (default on): each row ``G_i x <= h_i`` is passed divided by ``||G_i||``
     (the same half-space). DAQP does not rescale rows itself and declares a row whose
@@ -200,7 +211,12 @@ class DaqpBackend:
     name = "daqp"
 
     def __init__(
-        self, n: int, m: int, options: dict[str, Any] | None = None, scale_rows: bool = True
+        self,
+        n: int,
+        m: int,
+        options: dict[str, Any] | None = None,
+        scale_rows: bool = True,
+        warm_start: bool = False,
     ) -> None:
         import daqp
 
@@ -208,13 +224,15 @@ class DaqpBackend:
         self.n, self.m = n, m
         self.options = _options("daqp", options)
         self.scale_rows = scale_rows
+        self.warm_start = warm_start
         self._G = np.empty((m, n))
         self._s = np.empty(m)
         self._model = daqp.Model()
         self._bupper = np.empty(n + m)
         self._blower = np.empty(n + m)
         self._blower[n:] = -_DAQP_INF
-        self._sense = np.zeros(n + m, dtype=c_int)
+        self._sense0 = np.zeros(n + m, dtype=c_int)  # all inactive (cold start)
+        self._sense = self._sense0.copy()
         self._ready = False
         self.x = np.zeros(n)
         self.iterations = 0
@@ -222,33 +240,37 @@ class DaqpBackend:
     def solve(self, P, q, G, h, lb, ub):  # noqa: D102 (QPBackend)
         n = self.n
         bu = self._bupper
-        np.clip(ub, -_DAQP_INF, _DAQP_INF, out=bu[:n])
-        np.clip(lb, -_DAQP_INF, _DAQP_INF, out=self._blower[:n])
+        _minimum(ub, _DAQP_INF, out=bu[:n])  # +inf -> DAQP's 1e30 (ufuncs: np.clip is slower)
+        _maximum(lb, -_DAQP_INF, out=self._blower[:n])
         if self.scale_rows:
             s = _row_norms(G, self._s)
-            np.divide(G, s[:, None], out=self._G)
-            np.divide(h, s, out=bu[n:])
+            _divide(G, s[:, None], out=self._G)
+            _divide(h, s, out=bu[n:])
             G = self._G
         else:
             bu[n:] = h
-        np.clip(bu[n:], -_DAQP_INF, _DAQP_INF, out=bu[n:])
+        _minimum(bu[n:], _DAQP_INF, out=bu[n:])
         model = self._model
-        if self._ready:
-            flag = model.update(H=P, f=q, A=G, bupper=self._bupper, blower=self._blower)
+        if self._ready and self.warm_start:
+            flag = model.update(H=P, f=q, A=G, bupper=bu, blower=self._blower)
+        elif self._ready:
+            self._sense[:] = self._sense0
+            flag = model.update(H=P, f=q, A=G, bupper=bu, blower=self._blower, sense=self._sense)
         else:
-            flag, _ = model.setup(P, q, G, self._bupper, self._blower, self._sense)
+            self._sense[:] = self._sense0
+            flag, _ = model.setup(P, q, G, bu, self._blower, self._sense)
             model.settings = self.options
             self._ready = flag >= 0
         if flag < 0:
             self._ready = False  # set up from scratch next time
             return self.x, f"daqp:setup {flag}"
-        x, _, exitflag, info = model.solve()
+        x, _, exitflag, info = model.solve()  # x: a fresh array each call
         self.iterations = info["iterations"]
         if exitflag <= 0:
             self._ready = False  # a failed solve can leave a bad working set: start clean
             return self.x, f"daqp:{exitflag}"
-        self.x[:] = x
-        return self.x, SOLVED
+        self.x = x
+        return x, SOLVED
 
 
 class DaqpSoftBackend:
@@ -275,6 +297,7 @@ class DaqpSoftBackend:
         slack_rows: np.ndarray | list[int],
         options: dict[str, Any] | None = None,
         scale_rows: bool = True,
+        warm_start: bool = False,
     ) -> None:
         import daqp
 
@@ -291,14 +314,16 @@ class DaqpSoftBackend:
         self.slack_cols = np.arange(self.nz, n)
         self.options = _options("daqp", options)
         self.scale_rows = scale_rows
+        self.warm_start = warm_start
         self._model = daqp.Model()
         nz = self.nz
         self._bupper = np.empty(nz + m)
         self._blower = np.empty(nz + m)
         self._blower[nz:] = -_DAQP_INF
-        self._sense = np.zeros(nz + m, dtype=c_int)
+        self._sense0 = np.zeros(nz + m, dtype=c_int)
         self._soft_idx = nz + rows  # soft rows in DAQP's list (bounds first)
-        self._sense[self._soft_idx] = 8  # DAQP_SOFT
+        self._sense0[self._soft_idx] = 8  # DAQP_SOFT, inactive
+        self._sense = self._sense0.copy()
         self._rho = np.ones(nz + m)  # bounds and hard rows: unused
         self._H = np.empty((nz, nz))
         self._f = np.empty(nz)
@@ -316,13 +341,13 @@ class DaqpSoftBackend:
         self._f[:] = q[:nz]
         A[:] = G[:, :nz]
         bu = self._bupper
-        np.clip(ub[:nz], -_DAQP_INF, _DAQP_INF, out=bu[:nz])
-        np.clip(lb[:nz], -_DAQP_INF, _DAQP_INF, out=self._blower[:nz])
+        _minimum(ub[:nz], _DAQP_INF, out=bu[:nz])
+        _maximum(lb[:nz], -_DAQP_INF, out=self._blower[:nz])
         rho = self._rho
         if self.scale_rows:
             s = _row_norms(A, self._s)
-            np.divide(A, s[:, None], out=self._As)
-            np.divide(h, s, out=bu[nz:])
+            _divide(A, s[:, None], out=self._As)
+            _divide(h, s, out=bu[nz:])
             A_solver = self._As
             # rho_j = 1 / (P_jj s_j^2): DAQP's s'^2 / (2 rho) with s' = delta / s_j is l_j delta^2
             ss = s[rows]
@@ -331,11 +356,17 @@ class DaqpSoftBackend:
             bu[nz:] = h
             A_solver = A
             rho[self._soft_idx] = 1.0 / np.diagonal(P)[cols]
-        np.clip(bu[nz:], -_DAQP_INF, _DAQP_INF, out=bu[nz:])
+        _minimum(bu[nz:], _DAQP_INF, out=bu[nz:])
         model = self._model
-        if self._ready:
+        if self._ready and self.warm_start:
             flag = model.update(H=H, f=self._f, A=A_solver, bupper=bu, blower=self._blower)
+        elif self._ready:
+            self._sense[:] = self._sense0
+            flag = model.update(
+                H=H, f=self._f, A=A_solver, bupper=bu, blower=self._blower, sense=self._sense
+            )
         else:
+            self._sense[:] = self._sense0
             flag, _ = model.setup(H, self._f, A_solver, bu, self._blower, self._sense)
             model.settings = self.options
             self._ready = flag >= 0
@@ -361,7 +392,9 @@ class DaqpSoftBackend:
 
 
 class PiqpBackend:
-    """PIQP's dense interior-point solver, ``setup`` once, ``update`` each step.
+    """PIQP's dense interior-point solver, ``setup`` once, then ``update`` (``warm_start=True``) or
+    ``setup`` again each step (the default: the answer depends on this step's data only, at the
+    same cost on this project's QPs, measured 113-122 us either way).
 
     PIQP reads ``P``'s upper triangle and wants column-major matrices: the caller's (row-major)
     ``G`` is copied into a column-major buffer, ``P`` (symmetric) is passed transposed, free.
@@ -369,11 +402,14 @@ class PiqpBackend:
 
     name = "piqp"
 
-    def __init__(self, n: int, m: int, options: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self, n: int, m: int, options: dict[str, Any] | None = None, warm_start: bool = False
+    ) -> None:
         import piqp
 
         _check_shapes(n, m)
         self.n, self.m = n, m
+        self.warm_start = warm_start
         self.options = _options("piqp", options)
         self._piqp = piqp
         self._solver = self._new_solver()
@@ -392,7 +428,7 @@ class PiqpBackend:
         self._G[:] = G
         Pt = P.T if P.flags.c_contiguous else P  # symmetric: P.T is P, column-major
         solver = self._solver
-        if self._ready:
+        if self._ready and self.warm_start:
             solver.update(P=Pt, c=q, G=self._G, h_u=h, x_l=lb, x_u=ub)
         else:
             solver.setup(Pt, q, None, None, self._G, None, h, lb, ub)
@@ -414,19 +450,23 @@ class PiqpBackend:
 
 
 class ProxqpBackend:
-    """ProxQP dense (``proxsuite.proxqp.dense.QP``) with box constraints, ``update`` and warm start.
+    """ProxQP dense (``proxsuite.proxqp.dense.QP``) with box constraints.
 
     Rows as ``l <= C x <= u`` with ``l = -1e20`` (ProxQP's infinity), bounds as its box
-    constraints; each step starts from the previous step's primal-dual solution.
+    constraints. ``warm_start=True``: ``update`` and a start from the previous step's primal-dual
+    solution; off (the default): ``init`` each step, so the answer depends on this step only.
     """
 
     name = "proxqp"
 
-    def __init__(self, n: int, m: int, options: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self, n: int, m: int, options: dict[str, Any] | None = None, warm_start: bool = False
+    ) -> None:
         from proxsuite import proxqp
 
         _check_shapes(n, m)
         self.n, self.m = n, m
+        self.warm_start = warm_start
         self.options = _options("proxqp", options)
         self._proxqp = proxqp
         self._qp = self._new_qp()
@@ -443,15 +483,16 @@ class ProxqpBackend:
         qp = proxqp.dense.QP(self.n, 0, self.m, True)
         for key, value in self.options.items():
             setattr(qp.settings, key, value)
-        qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        if self.warm_start:
+            qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         return qp
 
     def solve(self, P, q, G, h, lb, ub):  # noqa: D102 (QPBackend)
-        np.clip(h, -_PROXQP_INF, _PROXQP_INF, out=self._u)
-        np.clip(lb, -_PROXQP_INF, _PROXQP_INF, out=self._lb)
-        np.clip(ub, -_PROXQP_INF, _PROXQP_INF, out=self._ub)
+        _minimum(h, _PROXQP_INF, out=self._u)
+        _maximum(lb, -_PROXQP_INF, out=self._lb)
+        _minimum(ub, _PROXQP_INF, out=self._ub)
         qp = self._qp
-        if self._ready:
+        if self._ready and self.warm_start:
             qp.update(P, q, None, None, G, self._l, self._u, self._lb, self._ub)
         else:
             qp.init(P, q, None, None, G, self._l, self._u, self._lb, self._ub)
@@ -515,23 +556,24 @@ def make_backend(
     m: int,
     options: dict[str, Any] | None = None,
     slack_rows: np.ndarray | list[int] | None = None,
+    warm_start: bool = False,
 ) -> QPBackend:
     """The backend ``name`` (see the module docstring) for a QP of ``n`` variables, ``m`` rows.
 
-    ``slack_rows`` is for ``"daqp-soft"`` only.
+    ``slack_rows`` is for ``"daqp-soft"`` only; ``warm_start`` for the own-API backends.
     """
     if name.startswith("qpsolvers:"):
         return QpsolversBackend(name.split(":", 1)[1], n, m, options)
     if name == "daqp":
-        return DaqpBackend(n, m, options)
+        return DaqpBackend(n, m, options, warm_start=warm_start)
     if name == "daqp-soft":
         if slack_rows is None:
             raise ValueError("backend 'daqp-soft' needs slack_rows (the row of each slack column)")
-        return DaqpSoftBackend(n, m, slack_rows, options)
+        return DaqpSoftBackend(n, m, slack_rows, options, warm_start=warm_start)
     if name == "piqp":
-        return PiqpBackend(n, m, options)
+        return PiqpBackend(n, m, options, warm_start)
     if name == "proxqp":
-        return ProxqpBackend(n, m, options)
+        return ProxqpBackend(n, m, options, warm_start)
     raise ValueError(
         f"unknown QP backend {name!r}; choose one of {list(BACKEND_NAMES)} or 'qpsolvers:<solver>'"
     )
@@ -563,9 +605,10 @@ class FilterQPBackend:
     """One of this module's backends behind ``filters.qp``'s backend protocol.
 
     ``solve(problem)`` takes the assembler's live ``qpsolvers.Problem`` (its arrays preallocated
-    and rewritten in place each step) and returns ``(x, "solved")`` or ``(None, status)``. The
-    fixed-shape backend is built on the first call and again only when the shape changes (a
-    different number of obstacle points); ``x`` is the backend's buffer, valid until the next call.
+    and rewritten in place each step) and returns ``(x, "solved")`` or ``(None, "not_found")``
+    (the solver's own status in ``last_status``). The fixed-shape backend is built on the first
+    call and again only when the shape changes (a different number of obstacle points); ``x`` is
+    the backend's buffer, valid until the next call.
     """
 
     def __init__(self, name: str, options: dict[str, Any] | None = None) -> None:
@@ -575,6 +618,7 @@ class FilterQPBackend:
         self.options = _options(_solver_of(name), options)  # checked now, not at the first step
         self._inner: QPBackend | None = None
         self._shape: tuple[int, int] | None = None
+        self.last_status = ""
 
     def solve(self, problem) -> tuple[np.ndarray | None, str]:
         G = problem.G
@@ -585,9 +629,10 @@ class FilterQPBackend:
             inner = self._inner = make_backend(self.name, shape[1], shape[0], self.options, rows)
             self._shape = shape
         x, status = inner.solve(problem.P, problem.q, G, problem.h, problem.lb, problem.ub)
+        self.last_status = status
         if status is SOLVED:
             return x, status
-        return None, status
+        return None, "not_found"  # the filter's word for it; the solver's own in last_status
 
 
 def _solver_of(name: str) -> str:
