@@ -76,7 +76,10 @@ def run_soak(steps: int, seed: int = 0, warmup: int = 20_000, scenario: str = "d
     qd_lim = np.asarray(cfg.qd_max) + 1e-9
     data = u.data
     rng = np.random.default_rng(seed)
-    times = np.zeros(steps, dtype=np.int64)  # allocated before the memory baseline
+    # allocated and touched (fill) before the memory baseline: np.zeros' pages would otherwise
+    # become resident while the run writes them, 8 MB per million steps of fake "growth"
+    times = np.empty(steps, dtype=np.int64)
+    times.fill(0)
     counts = {"non_finite_obs": 0, "non_finite_reward": 0, "non_finite_info": 0,
               "non_finite_mujoco": 0, "tank_below_eps": 0, "speed_over_limit": 0,
               "qp_fallbacks": 0, "wrench_dropouts": 0, "actions_clipped": 0, "episodes": 1,
