@@ -60,6 +60,8 @@ __all__ = ["FilterReport", "SafetyFilter"]
 
 _add_reduce = np.add.reduce  # a sum without ndarray.sum's Python-level wrapper
 _min_reduce = np.minimum.reduce
+#: FilterReport fields a step's report computes on first access
+_LAZY_FIELDS = frozenset(("cbf", "violation", "cost", "obstacle_distance"))
 
 _STATE_FIELDS = ("q", "p", "J", "points", "point_jacobians", "point_radii", "obstacle_pos",
                  "obstacle_vel")
@@ -123,6 +125,19 @@ class FilterReport:
     wrench_stale: bool = False
     wrench_overload: bool = False
     extras: dict[str, Any] = field(default_factory=dict)
+
+    def __getattr__(self, name: str) -> Any:
+        # Called only when normal lookup fails: the summary fields (cbf, violation, cost,
+        # obstacle_distance) of a report made by step() are computed on first access, from
+        # copies of this step's barrier values (the wrapper's info does not read them).
+        if name in _LAZY_FIELDS:
+            d = self.__dict__
+            args = d.get("_summary_args")
+            if args is not None:
+                d["cbf"], d["violation"], d["cost"], d["obstacle_distance"] = _summary(*args)
+                del d["_summary_args"]
+                return d[name]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
 
 class SafetyFilter:
@@ -293,35 +308,9 @@ class SafetyFilter:
 
     def _summarise(self, state, h_obs, h_jl, h_goal, T, sq=None):
         """``sq``: the squared distances ``||c_i - p_obs||^2`` if known (else from ``h_obs``)."""
-        cfg = self.config
-        r = state.point_radii
-        if sq is None:
-            # ||c_i - p_obs||^2 recovered from h_i, so the distance costs no second pass
-            sq = h_obs / cfg.xi_s + (cfg.D_min + r) ** 2
-            np.maximum(sq, 0.0, out=sq)
-        sql, rl, hjl, hob = sq.tolist(), r.tolist(), h_jl.tolist(), h_obs.tolist()
-        if math.isfinite(sum(sql) + sum(rl) + sum(hjl) + sum(hob)):  # Python's min: no NaN
-            dist = min([math.sqrt(v) - ri for v, ri in zip(sql, rl, strict=True)])
-            h_jl_min = min(hjl)
-            h_obs_min = min(hob)
-        else:  # numpy's reductions propagate NaN
-            d = np.sqrt(sq)
-            d -= r
-            dist = float(_min_reduce(d))
-            h_jl_min = float(_min_reduce(h_jl))
-            h_obs_min = float(_min_reduce(h_obs))
-        cbf = {"obstacle": h_obs_min, "joint_limits": h_jl_min, "goal": h_goal,
-               "tank": T - cfg.eps}
-        violation = {
-            "obstacle": dist < cfg.D_min,
-            "collision": dist < float(state.obstacle_radius),
-            # h_i < 0 exactly when q_i is outside [q-_i, q+_i]
-            "joint_limits": h_jl_min < 0.0,
-            "tank": T < cfg.eps - 1e-9,
-        }
-        cost = 1.0 if (violation["obstacle"] or violation["collision"]
-                       or violation["joint_limits"] or violation["tank"]) else 0.0
-        return cbf, violation, cost, dist
+        return _summary(self.config, state.point_radii, state.obstacle_radius, h_obs, h_jl,
+                        h_goal, T, sq)
+
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds on ``q_dot`` for the next step: speed limits, intersected with the acceleration
@@ -430,21 +419,23 @@ class SafetyFilter:
         self._q_dot_prev = q_safe
 
         h_goal = float(values["goal"][0]) if "goal" in values else self._h_goal(state)
-        cbf, violation, cost, dist = self._summarise(
-            state, values["obstacle"], values["joint_limits"], h_goal, T_before,
-            getattr(self.barriers["obstacle"], "last_sq", None))
         correction = math.sqrt(dq @ dq)
-        self.last_report = FilterReport(
+        # the report without its summary fields, computed on first access (FilterReport)
+        report = FilterReport.__new__(FilterReport)
+        report.__dict__.update(
             q_dot_nominal=q_nom, q_dot_ref=q_ref, q_dot_safe=q_safe, v_a=self.admittance.v_a,
-            tank_energy=self.tank.energy, tank_energy_before=T_before, tank_flow=flow, cbf=cbf,
-            slack=slack, violation=violation, cost=cost, obstacle_distance=dist,
-            qp_status=status, fallback=fallback, max_residual=max_res, objective=objective, W=W,
-            correction_norm=correction, intervened=correction > cfg.intervention_tol,
-            passivity_active=passivity_active, wrench=F_tank, wrench_dropout=dropout,
-            solve_time_s=self.last_solve_time_s, n_qp_failures=self.n_qp_failures,
-            wrench_stale=self._wrench_stale,
-            wrench_overload=W_raw > cfg.W_max)
-        self.last_report.step_time_s = time.perf_counter() - t_start
+            tank_energy=self.tank.energy, tank_energy_before=T_before, tank_flow=flow,
+            slack=slack, qp_status=status, fallback=fallback, max_residual=max_res,
+            objective=objective, W=W, correction_norm=correction,
+            intervened=correction > cfg.intervention_tol, passivity_active=passivity_active,
+            wrench=F_tank, wrench_dropout=dropout, solve_time_s=self.last_solve_time_s,
+            step_time_s=0.0, n_qp_failures=self.n_qp_failures, wrench_stale=self._wrench_stale,
+            wrench_overload=W_raw > cfg.W_max, extras={},
+            _summary_args=(cfg, state.point_radii.copy(), float(state.obstacle_radius),
+                           values["obstacle"], values["joint_limits"], h_goal, T_before,
+                           getattr(self.barriers["obstacle"], "last_sq", None)))
+        self.last_report = report
+        report.step_time_s = time.perf_counter() - t_start
         return q_safe.copy()
 
     def _no_worse_than_stopping(self, problem, x, W, q_ref, f_x: float | None = None) -> bool:
@@ -482,3 +473,36 @@ class SafetyFilter:
             wrench_dropout=False, n_qp_failures=self.n_qp_failures)
         self.last_report.step_time_s = time.perf_counter() - t_start
         return q_safe.copy()
+
+
+def _summary(cfg, r, obstacle_radius, h_obs, h_jl, h_goal, T, sq):
+    """``(cbf, violation, cost, obstacle_distance)`` of :class:`FilterReport` from the
+    barrier values; ``r``: the points' radii; ``sq``: their squared distances to the obstacle
+    centre, or None (then recovered from ``h_obs``)."""
+    if sq is None:
+        # ||c_i - p_obs||^2 recovered from h_i, so the distance costs no second pass
+        sq = h_obs / cfg.xi_s + (cfg.D_min + r) ** 2
+        np.maximum(sq, 0.0, out=sq)
+    sql, rl, hjl, hob = sq.tolist(), r.tolist(), h_jl.tolist(), h_obs.tolist()
+    if math.isfinite(sum(sql) + sum(rl) + sum(hjl) + sum(hob)):  # Python's min: no NaN
+        dist = min([math.sqrt(v) - ri for v, ri in zip(sql, rl, strict=True)])
+        h_jl_min = min(hjl)
+        h_obs_min = min(hob)
+    else:  # numpy's reductions propagate NaN
+        d = np.sqrt(sq)
+        d -= r
+        dist = float(_min_reduce(d))
+        h_jl_min = float(_min_reduce(h_jl))
+        h_obs_min = float(_min_reduce(h_obs))
+    cbf = {"obstacle": h_obs_min, "joint_limits": h_jl_min, "goal": h_goal,
+           "tank": T - cfg.eps}
+    violation = {
+        "obstacle": dist < cfg.D_min,
+        "collision": dist < float(obstacle_radius),
+        # h_i < 0 exactly when q_i is outside [q-_i, q+_i]
+        "joint_limits": h_jl_min < 0.0,
+        "tank": T < cfg.eps - 1e-9,
+    }
+    cost = 1.0 if (violation["obstacle"] or violation["collision"]
+                   or violation["joint_limits"] or violation["tank"]) else 0.0
+    return cbf, violation, cost, dist

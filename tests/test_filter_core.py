@@ -266,3 +266,27 @@ def test_overrides_and_report_fields():
     assert set(r.violation) == {"obstacle", "collision", "joint_limits", "tank"}
     assert r.intervened and r.correction_norm > 0 and r.cost == 0.0
     assert r.objective >= 0 and r.solve_time_s > 0 and r.step_time_s >= r.solve_time_s
+
+
+def test_report_summary_is_computed_on_access_and_survives_copies():
+    """The report's cbf/violation/cost/obstacle_distance are computed on first access from
+    copies of the step's values: the same as evaluating the state right away, also after the
+    record's buffers change, through pickle, deepcopy and dataclasses.asdict."""
+    import copy
+    import dataclasses
+
+    f = SafetyFilter(goal_task=True)
+    s = ur10e_state(Q_HOME, obstacle_pos=ur10e_state(Q_HOME).p + [0.0, 0.2, 0.0],
+                    goal_pos=ur10e_state(Q_HOME).p + [0.2, 0, 0], wrench=(5.0, 0, 0, 0, 0, 0))
+    expected = f.evaluate(s)  # the tank is still at T(k): the report's summary of state k
+    f.step(s, np.zeros(6))
+    r = f.last_report
+    clones = [pickle.loads(pickle.dumps(r)), copy.deepcopy(r)]
+    s.point_radii[:] = 5.0  # the record's buffers are reused by the next step: not read again
+    for rep in [r, *clones]:
+        assert (rep.cbf, rep.violation, rep.cost) == expected[:3]
+        assert rep.obstacle_distance == pytest.approx(expected[3], abs=1e-12)
+    d = dataclasses.asdict(f.last_report)
+    assert d["cbf"] == expected[0] and "_summary_args" not in d
+    with pytest.raises(AttributeError):
+        _ = r.no_such_field
