@@ -79,7 +79,8 @@ DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
         "polishing": True,
         "polish_refine_iter": 10,
     },
-    "clarabel": {"tol_feas": 1e-10, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10},
+    # 1e-10 makes Clarabel stop with InsufficientProgress on every recorded filter QP
+    "clarabel": {"tol_feas": 1e-9, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9},
     "quadprog": {},
 }
 

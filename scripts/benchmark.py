@@ -1,0 +1,541 @@
+"""Benchmarks of the safety filter and the environment (issue 5; DESIGN.md section 7).
+
+    python -m scripts.benchmark [--out FILE.json] [--steps 1500] [--quick]
+
+Pinned to one core. Prints three tables and writes them as JSON with the machine (CPU model,
+cores, load average, library versions, git commit):
+
+1. **Filter step on recorded problems.** States recorded from scripted runs of four scenarios
+   (free motion: ``default`` scene with the goal P-controller; obstacle pass, human interaction
+   and tank at the floor: the paper's experiments ``obstacle``, ``guided``, ``passivity``), replayed
+   through :class:`filters.SafetyFilter` once per solver, round-robin state by state (so machine
+   noise hits every solver alike): median and p99 of a whole ``step`` and of its solve. Then every
+   recorded QP solved alone by every backend (own APIs cold and warm, qpsolvers one-shot): time,
+   the largest ``|q_dot - q_dot_ref|`` against a reference (Clarabel at tight tolerance, quadprog
+   where Clarabel fails) and the largest row/bound violation. A backend *agrees* when it solves
+   every problem, within 1e-6 of the reference and of every row.
+2. **Environment throughput**, random actions, in one run (blocks interleaved): ``mj_step`` alone,
+   the raw env (``gym.make``), the filtered env (``TankCBFSafetyFilter``, default config, full
+   ``info``), their ratio, the filtered env with PIQP, 4 filtered copies in a ``SyncVectorEnv``.
+3. **Scaling**: filter step against the number of obstacle rows (the TCP only, every link, two
+   obstacles = every link twice).
+
+Timings on a shared machine are noisy: compare figures of one run (ratios), not across runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+import warnings
+from importlib import metadata
+from typing import Any
+
+import numpy as np
+
+#: Solvers compared; the own-API backends are those of filters.qp_backends.
+QPSOLVERS = ("piqp", "daqp", "quadprog", "proxqp", "osqp", "clarabel")
+OWN_API = ("daqp", "daqp-soft", "piqp", "proxqp")
+TOL = 1e-6
+
+_pc = time.perf_counter
+
+
+# ------------------------------------------------------------------------------------------
+# machine
+# ------------------------------------------------------------------------------------------
+def machine() -> dict[str, Any]:
+    cpu = platform.processor() or "?"
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    versions = {}
+    for pkg in ("numpy", "scipy", "mujoco", "gymnasium", "qpsolvers", "piqp", "daqp", "quadprog",
+                "proxsuite", "osqp", "clarabel"):
+        try:
+            versions[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            versions[pkg] = None
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, check=False).stdout.strip()
+    except OSError:
+        commit = ""
+    return {
+        "cpu": cpu,
+        "logical_cpus": os.cpu_count(),
+        "pinned_to": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "versions": versions,
+        "git_commit": commit,
+    }
+
+
+def _pin_one_core() -> None:
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+
+
+def _stats(t: list[float] | np.ndarray) -> dict[str, float]:
+    a = np.asarray(t) * 1e6
+    return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)),
+            "mean_us": float(a.mean())}
+
+
+# ------------------------------------------------------------------------------------------
+# 1. recording
+# ------------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class Recording:
+    """States, nominal commands and QPs of one scripted run (``config``: its filter config)."""
+
+    scenario: str
+    config: Any
+    states: list
+    q_nominal: list
+    problems: list  # (P, q, G, h, lb, ub) copies
+
+
+def _scene(name: str):
+    """``(env, FilterConfig, policy or None)`` of a benchmark scenario."""
+    import gymnasium as gym
+
+    from agents import paper
+    from agents.policies import make_policy
+    from filters import FilterConfig
+
+    if name == "free_motion":
+        env = gym.make("CollabUR10e-v0", scenario="default", max_episode_steps=10**9)
+        u = env.unwrapped
+        cfg = FilterConfig(dt=u.dt, qd_max=tuple(u.qd_max))
+        return env, cfg, make_policy("goal_p", env)
+    exp = {"obstacle_pass": "obstacle", "human_interaction": "guided",
+           "tank_at_floor": "passivity"}[name]
+    env = gym.make("CollabUR10e-v0", scenario=paper.scenario_for(exp), max_episode_steps=10**9)
+    u = env.unwrapped
+    return env, paper.filter_config(exp, u.dt, u.qd_max), None
+
+
+SCENARIOS = ("free_motion", "obstacle_pass", "human_interaction", "tank_at_floor")
+
+
+def record(name: str, steps: int, total: int = 4500, seed: int = 0) -> Recording:
+    """Run scenario ``name`` closed loop for ``total`` steps (env + filter, quadprog through
+    qpsolvers) and keep ``steps`` of them, evenly spaced: states, nominal commands and QPs (the
+    paper runs are 9-10 s, 4500-5000 steps; the operator, the obstacle pass and the tank at its
+    floor come at different times)."""
+    from filters import SafetyFilter
+
+    env, cfg, policy = _scene(name)
+    u = env.unwrapped
+    flt = SafetyFilter(cfg.replace(solver="qpsolvers:quadprog"))
+    stride = max(1, total // steps)
+    obs, _ = env.reset(seed=seed)
+    qd_max = np.asarray(u.qd_max)
+    rec = Recording(name, cfg, [], [], [])
+    for k in range(stride * steps):
+        s = u.robot_state()
+        a = np.zeros(6) if policy is None else np.asarray(policy.act(obs), dtype=float)
+        q_nom = np.clip(a, -1, 1) * qd_max
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            q_safe = flt.step(s, q_nom)
+        if k % stride == 0:
+            p = flt._assembler.problem
+            rec.states.append(s.copy())
+            rec.q_nominal.append(q_nom)
+            rec.problems.append(tuple(np.array(v, copy=True)
+                                      for v in (p.P, p.q, p.G, p.h, p.lb, p.ub)))
+        obs, _, term, trunc, _ = env.step(q_safe / qd_max)
+        if term or trunc:
+            obs, _ = env.reset(seed=seed + k + 1)
+            flt.reset()
+    env.close()
+    return rec
+
+
+# ------------------------------------------------------------------------------------------
+# 1a. whole filter step, replayed
+# ------------------------------------------------------------------------------------------
+def replay_filters(recs: list[Recording], solvers: list[str]) -> dict[str, dict[str, Any]]:
+    """Each solver's filter replays every recording; round-robin per state."""
+    from filters import SafetyFilter
+
+    out = {s: {"step": [], "solve": [], "fallbacks": 0, "commands": []} for s in solvers}
+    for rec in recs:
+        filters_ = {s: SafetyFilter(rec.config.replace(solver=s)) for s in solvers}
+        for s_k, q_nom in zip(rec.states, rec.q_nominal, strict=True):
+            for name, flt in filters_.items():
+                t0 = _pc()
+                u = flt.step(s_k, q_nom)
+                t1 = _pc()
+                o = out[name]
+                o["step"].append(t1 - t0)
+                o["solve"].append(flt.last_solve_time_s)
+                o["fallbacks"] += flt.last_report.fallback
+                o["commands"].append(u)
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# 1b. recorded QPs solved alone
+# ------------------------------------------------------------------------------------------
+def _reference(problems: list) -> tuple[list, dict[str, int]]:
+    """quadprog (Goldfarb-Idnani, exact active set) where its answer is feasible within 1e-9 and
+    agrees with Clarabel (tol 1e-9) within 1e-6; else Clarabel; None if both fail."""
+    from filters.qp_backends import SOLVED, make_backend, max_violation
+
+    n, m = problems[0][0].shape[0], problems[0][2].shape[0]
+    clarabel = make_backend("qpsolvers:clarabel", n, m)
+    quadprog = make_backend("qpsolvers:quadprog", n, m)
+    ref, counts = [], {"quadprog": 0, "clarabel": 0, "none": 0, "disagree": 0}
+    for prob in problems:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            xq, sq = quadprog.solve(*prob)
+            xc, sc = clarabel.solve(*prob)
+        xq = xq.copy() if sq == SOLVED and max_violation(xq, *prob[2:]) <= 1e-9 else None
+        xc = xc.copy() if sc == SOLVED else None
+        if xq is not None and xc is not None and np.abs(xq - xc)[:6].max() > TOL:
+            counts["disagree"] += 1
+        if xq is not None:
+            ref.append(xq)
+            counts["quadprog"] += 1
+        else:
+            ref.append(xc)
+            counts["clarabel" if xc is not None else "none"] += 1
+    return ref, counts
+
+
+def solve_alone(recs: list[Recording], variants: list[tuple[str, str, dict]]) -> dict[str, Any]:
+    """``variants``: (label, backend name, make_backend kwargs). Round-robin per problem."""
+    from filters.qp_backends import SOLVED, make_backend, max_violation, slack_structure
+
+    res = {label: {"solve": [], "dq": 0.0, "viol": 0.0, "failures": 0, "problems": 0}
+           for label, _, _ in variants}
+    ref_counts = {"quadprog": 0, "clarabel": 0, "none": 0, "disagree": 0}
+    for rec in recs:
+        probs = rec.problems
+        ref, counts = _reference(probs)
+        for k, v in counts.items():
+            ref_counts[k] += v
+        n, m = probs[0][0].shape[0], probs[0][2].shape[0]
+        import qpsolvers
+
+        rows = slack_structure(qpsolvers.Problem(*probs[0][:4], None, None, *probs[0][4:]))
+        backends = {label: make_backend(name, n, m, slack_rows=rows, **kw)
+                    for label, name, kw in variants}
+        nq = rec.states[0].q.shape[0]
+        for prob, x_ref in zip(probs, ref, strict=True):
+            for label, be in backends.items():
+                r = res[label]
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    t0 = _pc()
+                    x, status = be.solve(*prob)
+                    t1 = _pc()
+                r["solve"].append(t1 - t0)
+                r["problems"] += 1
+                if status != SOLVED:
+                    r["failures"] += 1
+                    continue
+                r["viol"] = max(r["viol"], max_violation(x, *prob[2:]))
+                if x_ref is not None:
+                    r["dq"] = max(r["dq"], float(np.abs(x[:nq] - x_ref[:nq]).max()))
+    out = {}
+    for label, r in res.items():
+        out[label] = {**_stats(r["solve"]), "max_dq": r["dq"], "max_violation": r["viol"],
+                      "failures": r["failures"], "problems": r["problems"],
+                      "agrees": r["failures"] == 0 and r["dq"] <= TOL and r["viol"] <= TOL}
+    out["_reference"] = ref_counts
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# 2. environment throughput
+# ------------------------------------------------------------------------------------------
+def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
+    import gymnasium as gym
+    import mujoco
+
+    import envs
+    from filters import FilterConfig, TankCBFSafetyFilter
+
+    def make_raw():
+        return gym.make("CollabUR10e-v0", max_episode_steps=10**9)
+
+    def make_filtered(solver=None):
+        def f():
+            base = make_raw()
+            cfg = None if solver is None else FilterConfig(solver=solver)
+            return TankCBFSafetyFilter(base, cfg)
+        return f
+
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-1, 1, (steps, 6)).astype(np.float32)
+
+    def runner(env):
+        env.reset(seed=seed)
+
+        def run():
+            t0 = _pc()
+            for a in actions:
+                _, _, term, trunc, _ = env.step(a)
+                if term or trunc:
+                    env.reset()
+            return (_pc() - t0) / steps
+        return run
+
+    def vec_runner(n):
+        venv = gym.vector.SyncVectorEnv([make_filtered() for _ in range(n)])
+        venv.reset(seed=seed)
+        acts = rng.uniform(-1, 1, (steps, n, 6)).astype(np.float32)
+
+        def run():
+            t0 = _pc()
+            for a in acts:
+                venv.step(a)
+            return (_pc() - t0) / (steps * n)  # per env step
+        return run, venv
+
+    model = mujoco.MjModel.from_xml_path(envs.DEFAULT_XML)
+    data = mujoco.MjData(model)
+    data.qpos[:] = envs.scenarios.Q_START
+    mujoco.mj_forward(model, data)
+
+    def mj():
+        t0 = _pc()
+        for _ in range(steps):
+            mujoco.mj_step(model, data)
+        return (_pc() - t0) / steps
+
+    raw_env, filt_env, piqp_env = make_raw(), make_filtered()(), make_filtered("piqp")()
+    vec_run, venv = vec_runner(4)
+    variants = {"mj_step": mj, "raw_env": runner(raw_env), "filtered_env": runner(filt_env),
+                "filtered_env_piqp": runner(piqp_env), "filtered_vec4": vec_run}
+    times = {k: [] for k in variants}
+    for _ in range(blocks):
+        for k, fn in variants.items():
+            times[k].append(fn())
+    # where the filtered step goes: the filter's own step, robot_state()
+    flt = filt_env.filter
+    step_t, state_t = [], []
+    u = filt_env.env.unwrapped
+    filt_env.reset(seed=seed)
+    for a in actions[: min(steps, 2000)]:
+        filt_env.step(a)
+        step_t.append(flt.last_report.step_time_s)
+        t0 = _pc()
+        u._pjac_valid = u._J_valid = False  # as on a fresh step
+        u.robot_state()
+        state_t.append(_pc() - t0)
+    for e in (raw_env, filt_env, piqp_env, venv):
+        e.close()
+    out = {}
+    for k, t in times.items():
+        med = float(np.median(t))
+        out[k] = {"us_per_step": med * 1e6, "steps_per_s": 1.0 / med,
+                  "blocks_us": [x * 1e6 for x in t]}
+    raw = out["raw_env"]["us_per_step"]
+    out["ratio_filtered_over_raw"] = out["filtered_env"]["us_per_step"] / raw
+    out["ratio_filtered_piqp_over_raw"] = (out["filtered_env_piqp"]["us_per_step"]
+                                           / out["raw_env"]["us_per_step"])
+    out["filter_step_in_env"] = _stats(step_t)
+    out["robot_state_fresh"] = _stats(state_t)
+    out["default_solver"] = FilterConfig().solver
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# 3. scaling
+# ------------------------------------------------------------------------------------------
+def _points_variant(s, kind: str):
+    """The record with its obstacle points: ``tcp`` (row 0 only), ``links`` (as recorded),
+    ``two_obstacles`` (every point twice: the second copy's rows are those of a second obstacle
+    of the same radius and velocity, at a fixed offset, written relative to the first)."""
+    if kind == "links":
+        return s
+    if kind == "tcp":
+        return dataclasses.replace(s, points=s.points[:1].copy(),
+                                   point_jacobians=s.point_jacobians[:1].copy(),
+                                   point_radii=s.point_radii[:1].copy())
+    offset = np.array([0.0, 0.6, 0.3])  # second obstacle = first + offset
+    return dataclasses.replace(s, points=np.concatenate([s.points, s.points - offset]),
+                               point_jacobians=np.concatenate([s.point_jacobians] * 2),
+                               point_radii=np.concatenate([s.point_radii] * 2))
+
+
+def scaling(rec: Recording, solvers: list[str], n_states: int) -> dict[str, Any]:
+    from filters import SafetyFilter
+
+    out = {}
+    for kind in ("tcp", "links", "two_obstacles"):
+        states = [_points_variant(s, kind) for s in rec.states[:n_states]]
+        res = {}
+        filters_ = {s: SafetyFilter(rec.config.replace(solver=s)) for s in solvers}
+        t = {s: [] for s in solvers}
+        sv = {s: [] for s in solvers}
+        for s_k, q_nom in zip(states, rec.q_nominal, strict=False):
+            for name, flt in filters_.items():
+                t0 = _pc()
+                flt.step(s_k, q_nom)
+                t[name].append(_pc() - t0)
+                sv[name].append(flt.last_solve_time_s)
+        L = next(iter(filters_.values()))._assembler.layout
+        for name in solvers:
+            res[name] = {"step": _stats(t[name]), "solve": _stats(sv[name]),
+                         "fallbacks": int(filters_[name].n_qp_failures)}
+        out[kind] = {"obstacle_rows": int(states[0].points.shape[0]), "qp_rows": L.n_rows,
+                     "qp_vars": L.nx, "solvers": res}
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# report
+# ------------------------------------------------------------------------------------------
+def _fmt_table(header: list[str], rows: list[list[Any]]) -> str:
+    cells = [[str(c) for c in r] for r in [header] + rows]
+    w = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    lines = ["| " + " | ".join(c.ljust(w[i]) for i, c in enumerate(r)) + " |" for r in cells]
+    lines.insert(1, "|" + "|".join("-" * (x + 2) for x in w) + "|")
+    return "\n".join(lines)
+
+
+def _g(x: float) -> str:
+    return f"{x:.1e}" if (x != 0 and (abs(x) < 1e-2 or abs(x) >= 1e4)) else f"{x:.3g}"
+
+
+def report(res: dict[str, Any]) -> str:
+    out = []
+    m = res["machine"]
+    out.append(f"machine: {m['cpu']}, {m['logical_cpus']} logical CPUs, pinned to "
+               f"{m['pinned_to']}, load average {m['load_average']}")
+    out.append("versions: " + ", ".join(f"{k} {v}" for k, v in m["versions"].items()))
+    f = res["filter"]
+    out.append(f"\n1. Filter step on {f['n_states']} recorded states "
+               f"({', '.join(f'{k} {v}' for k, v in f['states_per_scenario'].items())})")
+    rows = []
+    for name, r in f["replay"].items():
+        rows.append([name, _g(r["step"]["median_us"]), _g(r["step"]["p99_us"]),
+                     _g(r["solve"]["median_us"]), _g(r["solve"]["p99_us"]),
+                     _g(r["max_du_vs_quadprog_filter"]), r["fallbacks"]])
+    out.append(_fmt_table(["filter solver", "step med [us]", "step p99", "solve med",
+                           "solve p99", "max |u - u_quadprog|", "fallbacks"], rows))
+    out.append(f"\n   Recorded QPs solved alone ({f['n_states']} problems; reference: "
+               f"{f['alone']['_reference']})")
+    rows = []
+    for label, r in f["alone"].items():
+        if label.startswith("_"):
+            continue
+        rows.append([label, _g(r["median_us"]), _g(r["p99_us"]), _g(r["max_dq"]),
+                     _g(r["max_violation"]), r["failures"], "yes" if r["agrees"] else "NO"])
+    out.append(_fmt_table(["backend", "solve med [us]", "p99", "max |dq| vs ref",
+                           "max row viol", "failures", "agrees"], rows))
+    e = res.get("env")
+    if e:
+        out.append(f"\n2. Environment throughput (one core, random actions, median of "
+                   f"{len(e['raw_env']['blocks_us'])} interleaved blocks)")
+        rows = [[k, _g(e[k]["us_per_step"]), f"{e[k]['steps_per_s']:.0f}"]
+                for k in ("mj_step", "raw_env", "filtered_env", "filtered_env_piqp",
+                          "filtered_vec4")]
+        out.append(_fmt_table(["", "us/step", "steps/s"], rows))
+        out.append(f"   filtered / raw step time: {e['ratio_filtered_over_raw']:.2f} "
+                   f"(default solver {e['default_solver']!r}); with PIQP: "
+                   f"{e['ratio_filtered_piqp_over_raw']:.2f}")
+        out.append(f"   inside the filtered step: filter.step median "
+                   f"{e['filter_step_in_env']['median_us']:.1f} us, robot_state() (fresh) median "
+                   f"{e['robot_state_fresh']['median_us']:.1f} us")
+    s = res.get("scaling")
+    if s:
+        out.append("\n3. Scaling: filter step against the obstacle rows (obstacle-pass states)")
+        rows = []
+        for kind, r in s.items():
+            for name, rr in r["solvers"].items():
+                rows.append([kind, r["obstacle_rows"], f"{r['qp_vars']}x{r['qp_rows']}", name,
+                             _g(rr["step"]["median_us"]), _g(rr["step"]["p99_us"]),
+                             _g(rr["solve"]["median_us"]), rr["fallbacks"]])
+        out.append(_fmt_table(["points", "obstacle rows", "QP vars x rows", "solver",
+                               "step med [us]", "step p99", "solve med", "fallbacks"], rows))
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", help="write the results as JSON here")
+    ap.add_argument("--steps", type=int, default=1500, help="recorded states per scenario")
+    ap.add_argument("--env-steps", type=int, default=2000, help="env steps per timing block")
+    ap.add_argument("--blocks", type=int, default=5, help="interleaved timing blocks (env)")
+    ap.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
+    ap.add_argument("--skip-env", action="store_true", help="leave out part 2")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.steps, args.env_steps, args.blocks = 100, 200, 2
+    _pin_one_core()
+    import qpsolvers
+
+    from filters import FilterConfig
+
+    t_start = _pc()
+    res: dict[str, Any] = {"machine": machine(), "command": " ".join(["python -m scripts.benchmark"]
+                                                                    + (argv or sys.argv[1:]))}
+    recs = []
+    for name in SCENARIOS:
+        print(f"recording {name} ...", file=sys.stderr, flush=True)
+        recs.append(record(name, args.steps, total=args.steps if args.quick else 4500))
+    n_states = sum(len(r.states) for r in recs)
+
+    solvers = list(OWN_API) + [f"qpsolvers:{s}" for s in QPSOLVERS
+                               if s in qpsolvers.available_solvers]
+    print("replaying through the filter ...", file=sys.stderr, flush=True)
+    rep = replay_filters(recs, solvers)
+    ref_cmd = np.array(rep["qpsolvers:quadprog"]["commands"])
+    replay = {}
+    for name, r in rep.items():
+        dq = float(np.abs(np.array(r["commands"]) - ref_cmd).max())
+        replay[name] = {"step": _stats(r["step"]), "solve": _stats(r["solve"]),
+                        "fallbacks": r["fallbacks"], "max_du_vs_quadprog_filter": dq}
+
+    variants = []
+    for name in OWN_API:
+        variants.append((f"{name} (own API, cold)", name, {}))
+        variants.append((f"{name} (own API, warm)", name, {"warm_start": True}))
+    variants += [(f"qpsolvers:{s}", f"qpsolvers:{s}", {}) for s in QPSOLVERS
+                 if s in qpsolvers.available_solvers]
+    print("solving the recorded QPs alone ...", file=sys.stderr, flush=True)
+    alone = solve_alone(recs, variants)
+    res["filter"] = {"n_states": n_states,
+                     "states_per_scenario": {r.scenario: len(r.states) for r in recs},
+                     "replay": replay, "alone": alone, "tolerance": TOL,
+                     "default_solver": FilterConfig().solver}
+    if not args.skip_env:
+        print("environment throughput ...", file=sys.stderr, flush=True)
+        res["env"] = env_throughput(args.env_steps, args.blocks)
+    print("scaling ...", file=sys.stderr, flush=True)
+    res["scaling"] = scaling(recs[1], ["daqp", "piqp"], min(len(recs[1].states), 1000))
+    res["wall_time_s"] = _pc() - t_start
+    text = report(res)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as fh:
+            json.dump(res, fh, indent=1, default=lambda o: o.tolist() if hasattr(o, "tolist")
+                      else (None if isinstance(o, float) and math.isnan(o) else str(o)))
+    return res
+
+
+if __name__ == "__main__":
+    main()
