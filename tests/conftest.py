@@ -14,6 +14,11 @@ which asserts the issue's safety properties:
 from __future__ import annotations
 
 import math
+import os
+
+# Offscreen rendering for the render test, before anything imports mujoco: OSMesa (Debian's
+# libosmesa6) works on a machine without a display; a user's own MUJOCO_GL (egl, glfw) wins.
+os.environ.setdefault("MUJOCO_GL", "osmesa")
 from typing import Any
 
 import numpy as np
