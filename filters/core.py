@@ -372,7 +372,8 @@ class SafetyFilter:
         F_adm, F_tank, dropout = self._wrench(state)
         self.admittance.integrate(state.t, dt, F_adm, state.p, state.obstacle_pos)
         q_ref = q_nom + self.admittance.joint_velocity(J)
-        W_raw = 1.0 + cfg.kappa * sum(f * f for f in F_adm.tolist())
+        f0, f1, f2, f3, f4, f5 = F_adm.tolist()  # (6,): checked with the record's shapes
+        W_raw = 1.0 + cfg.kappa * (f0 * f0 + f1 * f1 + f2 * f2 + f3 * f3 + f4 * f4 + f5 * f5)
         W = min(W_raw, cfg.W_max)
         a = self.tank.power_coefficients(F_tank, J, dt)
 
@@ -396,17 +397,20 @@ class SafetyFilter:
             q_safe = np.maximum(x[:n], asm.lb_q)
             np.minimum(q_safe, asm.ub_q, out=q_safe)
             passivity_active = False
+            flow_safe = None
             if cfg.use_tank:
                 rhs = T_before - cfg.eps  # >= 0
-                flow = float(a @ q_safe)
+                flow = flow_safe = float(a @ q_safe)
                 if flow < -rhs:  # within residual_tol: scale towards 0, which satisfies the row
                     q_safe *= rhs / -flow
+                    flow_safe = None  # a . q_safe changed
                 passivity_active = flow <= -rhs + cfg.residual_tol and bool(a.any())
             slack = asm.slack_max(x)
             fallback = False
         else:
             q_safe = np.zeros(n)
             passivity_active = False
+            flow_safe = None
             slack = {name: 0.0 for name, _r, _c in L.families}
             objective = math.nan
             fallback = True
@@ -415,7 +419,7 @@ class SafetyFilter:
         dq = q_safe - q_nom
         if cfg.anti_windup:
             self.admittance.clamp_to_realised(J @ dq)
-        flow = self.tank.update(a, q_safe, inflow_allowed=not dropout)
+        flow = self.tank.update(a, q_safe, inflow_allowed=not dropout, flow=flow_safe)
         self._q_dot_prev = q_safe
 
         h_goal = float(values["goal"][0]) if "goal" in values else self._h_goal(state)

@@ -44,13 +44,16 @@ class EnergyTank:
         """Right-hand side ``T(k) - eps`` [J] of the row ``-a . q_dot <= T(k) - eps``."""
         return self.energy - self.eps
 
-    def update(self, a: np.ndarray, q_dot: np.ndarray, inflow_allowed: bool = True) -> float:
+    def update(self, a: np.ndarray, q_dot: np.ndarray, inflow_allowed: bool = True,
+               flow: float | None = None) -> float:
         """Apply one step; returns the energy flow ``a . q_dot`` actually credited [J].
 
         ``inflow_allowed=False`` credits only losses (``min(0, a . q_dot)``): used while the
         wrench is not measured (sensor dropout), where a gain could not be trusted.
+        ``flow``: ``float(a @ q_dot)`` if the caller has just computed it (not recomputed).
         """
-        flow = float(a @ q_dot)
+        if flow is None:
+            flow = float(a @ q_dot)
         if not inflow_allowed and flow > 0.0:
             flow = 0.0
         self.energy = min(self.energy + flow, self.T_max)
