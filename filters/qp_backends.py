@@ -171,7 +171,7 @@ def max_violation(
     return max(v, float(np.max(lb - x)), float(np.max(x - ub)))
 
 
-_minimum, _maximum, _divide = np.minimum, np.maximum, np.divide
+_minimum, _maximum, _divide, _copyto = np.minimum, np.maximum, np.divide, np.copyto
 
 
 def _row_norms(G: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -181,6 +181,23 @@ def _row_norms(G: np.ndarray, out: np.ndarray) -> np.ndarray:
     np.sqrt(out, out=out)
     _maximum(out, 1e-150, out=out)
     return out
+
+
+def _cap_redundant_rows(G, h, lb, ub, work: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``out = min(h, max_box(G x) + 1)``: the same feasible set, bounded right-hand sides.
+
+    ``max_box(G_i x)`` (over ``lb <= x <= ub``) is ``sum_j max(G_ij lb_j, G_ij ub_j)``; a row
+    with ``h_i`` above it is implied by the bounds. Interior-point solvers fail on such a row with
+    a huge ``h_i`` (measured: PIQP at its iteration limit on the filter's passivity row written
+    ``rhs / ||a||`` with ``||a|| ~ 1e-11``, ``h ~ 5e10``); capping it changes nothing else.
+    """
+    with np.errstate(invalid="ignore"):
+        np.multiply(G, lb, out=work)
+        np.maximum(work, G * ub, out=work)
+    work[G == 0.0] = 0.0  # 0 * inf
+    np.add.reduce(work, axis=1, out=out)
+    out += 1.0
+    return _minimum(h, out, out=out)
 
 
 def _check_shapes(n: int, m: int) -> None:
@@ -203,10 +220,13 @@ class DaqpBackend:
     step's data only (bit for bit: a pickled and restored filter continues identically) and costs
     the same on this project's QPs (measured: 15.1 vs 15.6 us median).
 
-    ``scale_rows`` (default on): each row ``G_i x <= h_i`` is passed divided by ``||G_i||``
-    (the same half-space). DAQP does not rescale rows itself and declares a row whose
-    ``||G_i P^-1/2||^2`` is below its ``zero_tol`` (1e-11) linearly dependent: a hard row with
-    coefficients ~1e-5 against ``P ~ 1e4`` is then ignored (measured: violated by 2e-5).
+    ``scale_rows`` (default True: every row; or the indices of the rows to scale; False: none):
+    a row ``G_i x <= h_i`` is passed divided by ``||G_i||`` (the same half-space). DAQP does not
+    rescale rows itself and declares a row whose ``||G_i P^-1/2||^2`` is below its ``zero_tol``
+    (1e-11) linearly dependent: a hard row with coefficients ~1e-5 against ``P ~ 1e4`` is then
+    ignored (measured: violated by 2e-5). A soft row cannot be: its slack column alone gives it
+    ``1 / (2 l)`` there. The filter's adapter scales its hard rows only (scaling all of them costs
+    ~5 us a step, measured).
     """
 
     name = "daqp"
@@ -216,7 +236,7 @@ class DaqpBackend:
         n: int,
         m: int,
         options: dict[str, Any] | None = None,
-        scale_rows: bool = True,
+        scale_rows: bool | np.ndarray | list[int] = True,
         warm_start: bool = False,
     ) -> None:
         import daqp
@@ -224,10 +244,23 @@ class DaqpBackend:
         _check_shapes(n, m)
         self.n, self.m = n, m
         self.options = _options("daqp", options)
-        self.scale_rows = scale_rows
         self.warm_start = warm_start
+        if scale_rows is True or scale_rows is False:
+            self.scale_rows = scale_rows
+            self._scale_idx = None
+        else:
+            idx = np.asarray(scale_rows, dtype=np.intp)
+            if idx.size and (idx.min() < 0 or idx.max() >= m):
+                raise ValueError(f"scale_rows must be rows of G (m={m}), got {idx}")
+            self.scale_rows = bool(idx.size)
+            contiguous = idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size))
+            self._scale_idx = slice(int(idx[0]), int(idx[0]) + idx.size) if contiguous else idx
         self._G = np.empty((m, n))
         self._s = np.empty(m)
+        if self._scale_idx is not None:  # views written in place each step
+            self._G_sub = self._G[self._scale_idx]
+            self._s_sub = self._s[: idx.size]
+            self._s_col = self._s_sub[:, None]
         self._model = daqp.Model()
         self._bupper = np.empty(n + m)
         self._blower = np.empty(n + m)
@@ -243,7 +276,24 @@ class DaqpBackend:
         bu = self._bupper
         _minimum(ub, _DAQP_INF, out=bu[:n])  # +inf -> DAQP's 1e30 (ufuncs: np.clip is slower)
         _maximum(lb, -_DAQP_INF, out=self._blower[:n])
-        if self.scale_rows:
+        idx = self._scale_idx
+        if idx is not None:  # some rows
+            Gs = self._G
+            _copyto(Gs, G)
+            bh = bu[n:]
+            _copyto(bh, h)
+            if type(idx) is slice:
+                sub = self._G_sub
+                s = _row_norms(sub, self._s_sub)
+                sub /= self._s_col
+                bh[idx] /= s
+            else:
+                sub = G[idx]
+                s = _row_norms(sub, np.empty(sub.shape[0]))
+                Gs[idx] = sub / s[:, None]
+                bh[idx] = h[idx] / s
+            G = Gs
+        elif self.scale_rows:  # every row
             s = _row_norms(G, self._s)
             _divide(G, s[:, None], out=self._G)
             _divide(h, s, out=bu[n:])
@@ -399,6 +449,7 @@ class PiqpBackend:
 
     PIQP reads ``P``'s upper triangle and wants column-major matrices: the caller's (row-major)
     ``G`` is copied into a column-major buffer, ``P`` (symmetric) is passed transposed, free.
+    Rows implied by the bounds get a bounded right-hand side (:func:`_cap_redundant_rows`).
     """
 
     name = "piqp"
@@ -415,6 +466,8 @@ class PiqpBackend:
         self._piqp = piqp
         self._solver = self._new_solver()
         self._G = np.zeros((m, n), order="F")
+        self._work = np.empty((m, n))
+        self._h = np.empty(m)
         self._ready = False
         self.x = np.zeros(n)
         self.iterations = 0
@@ -427,6 +480,7 @@ class PiqpBackend:
 
     def solve(self, P, q, G, h, lb, ub):  # noqa: D102 (QPBackend)
         self._G[:] = G
+        h = _cap_redundant_rows(G, h, lb, ub, self._work, self._h)
         Pt = P.T if P.flags.c_contiguous else P  # symmetric: P.T is P, column-major
         solver = self._solver
         if self._ready and self.warm_start:
@@ -473,6 +527,7 @@ class ProxqpBackend:
         self._qp = self._new_qp()
         self._l = np.full(m, -_PROXQP_INF)
         self._u = np.empty(m)
+        self._work = np.empty((m, n))
         self._lb = np.empty(n)
         self._ub = np.empty(n)
         self._ready = False
@@ -489,7 +544,8 @@ class ProxqpBackend:
         return qp
 
     def solve(self, P, q, G, h, lb, ub):  # noqa: D102 (QPBackend)
-        _minimum(h, _PROXQP_INF, out=self._u)
+        _cap_redundant_rows(G, h, lb, ub, self._work, self._u)
+        _minimum(self._u, _PROXQP_INF, out=self._u)
         _maximum(lb, -_PROXQP_INF, out=self._lb)
         _minimum(ub, _PROXQP_INF, out=self._ub)
         qp = self._qp
@@ -626,8 +682,13 @@ class FilterQPBackend:
         shape = G.shape
         inner = self._inner
         if shape != self._shape or inner is None:
-            rows = slack_structure(problem) if self.name == "daqp-soft" else None
-            inner = self._inner = make_backend(self.name, shape[1], shape[0], self.options, rows)
+            rows = slack_structure(problem)
+            if self.name == "daqp":  # scale the hard rows only (see DaqpBackend)
+                inner = DaqpBackend(shape[1], shape[0], self.options,
+                                    scale_rows=np.setdiff1d(np.arange(shape[0]), rows))
+            else:
+                inner = make_backend(self.name, shape[1], shape[0], self.options, rows)
+            self._inner = inner
             self._shape = shape
         x, status = inner.solve(problem.P, problem.q, G, problem.h, problem.lb, problem.ub)
         self.last_status = status
