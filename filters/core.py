@@ -291,6 +291,12 @@ class SafetyFilter:
         after the environment's step).
         """
         obstacle = self.barriers["obstacle"]
+        jl = self.barriers["joint_limits"]
+        if type(obstacle) is ObstacleBarrier and type(jl) is JointLimitBarrier:
+            out = _evaluate_scalar(self.config, obstacle, jl, state, self._h_goal(state),
+                                   self.tank.energy)
+            if out is not None:
+                return out
         sq = None
         if type(obstacle) is ObstacleBarrier:  # h and the squared distances in one pass
             h_obs, sq = obstacle.barrier_and_sq(state)
@@ -498,6 +504,10 @@ def _summary(cfg, r, obstacle_radius, h_obs, h_jl, h_goal, T, sq):
         dist = float(_min_reduce(d))
         h_jl_min = float(_min_reduce(h_jl))
         h_obs_min = float(_min_reduce(h_obs))
+    return _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, obstacle_radius)
+
+
+def _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, obstacle_radius):
     cbf = {"obstacle": h_obs_min, "joint_limits": h_jl_min, "goal": h_goal,
            "tank": T - cfg.eps}
     violation = {
@@ -510,3 +520,34 @@ def _summary(cfg, r, obstacle_radius, h_obs, h_jl, h_goal, T, sq):
     cost = 1.0 if (violation["obstacle"] or violation["collision"]
                    or violation["joint_limits"] or violation["tank"]) else 0.0
     return cbf, violation, cost, dist
+
+
+def _evaluate_scalar(cfg, obstacle, jl, state, h_goal, T):
+    """:meth:`SafetyFilter.evaluate` for the standard barriers in scalar arithmetic (the same
+    operations in the same order as the numpy path, so the same values); None if an input is
+    not finite (the numpy path then propagates NaN as before)."""
+    ox, oy, oz = state.obstacle_pos.tolist()
+    D_min, xi_s = obstacle.D_min, obstacle.xi_s
+    acc = 0.0
+    h_obs_min = dist = math.inf
+    for (cx, cy, cz), r in zip(state.points.tolist(), state.point_radii.tolist(), strict=True):
+        dx, dy, dz = cx - ox, cy - oy, cz - oz
+        sq = dx * dx + dy * dy + dz * dz
+        rr = r + D_min
+        h = xi_s * (sq - rr * rr)
+        d = math.sqrt(sq) - r if sq >= 0.0 else math.nan
+        acc += h + d
+        if h < h_obs_min:
+            h_obs_min = h
+        if d < dist:
+            dist = d
+    h_jl_min = math.inf
+    for q, s, hi, lo in zip(state.q.tolist(), jl._scale.tolist(), jl.q_max.tolist(),
+                            jl.q_min.tolist(), strict=True):
+        h = s * (hi - q) * (q - lo)
+        acc += h
+        if h < h_jl_min:
+            h_jl_min = h
+    if not math.isfinite(acc) or h_obs_min == math.inf or h_jl_min == math.inf:
+        return None
+    return _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, state.obstacle_radius)
