@@ -58,6 +58,27 @@ _DIVERGENCE_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQACC,
 )
 
+# MuJoCo's state pickled with the environment: time, qpos, qvel, act, warm start, ctrl, applied
+# forces (the operator's xfrc), equality flags, mocap poses, userdata.
+_MJ_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+# Attributes never pickled: MuJoCo's model and data (rebuilt from the constructor arguments) and
+# the rendering objects (recreated lazily); views into MjData (``_v_*``, and every other array
+# that is a view of a buffer) are bound anew by the rebuilt environment.
+_NOT_PICKLED = frozenset({"model", "data", "_renderer", "_viewer", "_ezpickle_args",
+                          "_ezpickle_kwargs"})
+_DATA_FLAGS = ("flg_energypos", "flg_energyvel", "flg_rnepost", "flg_subtreevel")
+
+
+def _data_arrays(d: mujoco.MjData) -> dict[str, np.ndarray]:
+    """The arrays of an MjData by name (views into its buffer)."""
+    out = {}
+    for n in dir(d):
+        if not n.startswith("_"):
+            a = getattr(d, n, None)
+            if isinstance(a, np.ndarray):
+                out[n] = a
+    return out
+
 
 @dataclass
 class RobotState:
@@ -456,6 +477,68 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
+
+    # ------------------------------------------------------------------------------------------
+    # Pickling (also copy.deepcopy): the clone continues the trajectory
+    # ------------------------------------------------------------------------------------------
+    def __getstate__(self) -> dict:
+        """The constructor arguments (EzPickle) and the dynamic state.
+
+        Dynamic: every attribute but the model, the data, the renderer/viewer and views (the
+        scenario with the operator's grab points, ``np_random`` and the F/T generator, counters,
+        the record's buffers and their validity flags, the spaces with their generators), and,
+        once reset, MuJoCo's integration state (``mj_getState``, ``mjSTATE_INTEGRATION``) with a
+        copy of every array of the data. Nothing of this is kept up to date per step: it is
+        gathered here. ``copy.deepcopy`` goes the same way.
+        """
+        state = utils.EzPickle.__getstate__(self)
+        dyn = {k: v for k, v in self.__dict__.items()
+               if k not in _NOT_PICKLED and not k.startswith("_v_")
+               and not (isinstance(v, np.ndarray) and v.base is not None)}
+        if self.scenario is not None:
+            m, d = self.model, self.data
+            phys = np.empty(mujoco.mj_stateSize(m, _MJ_STATE))
+            mujoco.mj_getState(m, d, phys, _MJ_STATE)
+            dyn["_mj"] = {
+                "state": phys,
+                # every array of the data (15 kB): the derived quantities as the last passes left
+                # them (the acceleration stage's of the last mj_step2 among them)
+                "arrays": {n: a.copy() for n, a in _data_arrays(d).items()},
+                "flags": {n: int(getattr(d, n)) for n in _DATA_FLAGS},
+                "warnings": [(int(w.number), int(w.lastinfo)) for w in d.warning],
+            }
+        state["_dynamic"] = dyn
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        """A fresh environment from the constructor arguments, then the dynamic state on it."""
+        dyn = dict(state.get("_dynamic", {}))
+        mj = dyn.pop("_mj", None)
+        utils.EzPickle.__setstate__(self, state)  # new model, data, views into it
+        for k, v in dyn.items():
+            cur = self.__dict__.get(k)
+            if (isinstance(v, np.ndarray) and isinstance(cur, np.ndarray)
+                    and cur.shape == v.shape and cur.dtype == v.dtype):
+                cur[...] = v  # in place: the views of the buffer (q, qd, p, ...) stay bound
+            else:
+                self.__dict__[k] = v
+        if mj is None:
+            return  # never reset: reset() first, as for a new environment
+        m, d = self.model, self.data
+        m.geom_size[self._obstacle_geom, 0] = self.obstacle_radius
+        mujoco.mj_setState(m, d, mj["state"], _MJ_STATE)
+        # The position and velocity stages anew (contacts, constraint rows, what MuJoCo keeps
+        # outside the arrays), from the same inputs as the last mj_step1, bar the hand marker
+        # (moved after it; it collides with nothing): then the arrays as they were.
+        mujoco.mj_step1(m, d)
+        for n, a in _data_arrays(d).items():  # then the derived values exactly as they were
+            saved = mj["arrays"].get(n)
+            if saved is not None and saved.shape == a.shape:
+                a[...] = saved
+        for n, v in mj["flags"].items():
+            setattr(d, n, v)
+        for w, (number, lastinfo) in zip(d.warning, mj["warnings"], strict=True):
+            w.number, w.lastinfo = number, lastinfo
 
     # ------------------------------------------------------------------------------------------
     # The filter's view
