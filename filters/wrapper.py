@@ -212,10 +212,20 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_state"] = None  # views into the environment's buffers: reset() after loading
+        # the record holds views into the environment's buffers: read anew from the unpickled
+        # environment (which continues where this one is) in __setstate__
+        state["_state"] = None
+        state["_resume"] = self._state is not None
         state["_base"] = None  # the unpickled env's own unwrapped, set in __setstate__
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        resume = state.pop("_resume", False)
         self.__dict__.update(state)
         self._base = self.env.unwrapped
+        if resume:
+            try:
+                self._state = self._base.robot_state()
+            except RuntimeError:  # an environment that does not pickle its state: reset() first
+                self._state = None
