@@ -205,12 +205,20 @@ def test_seeded_runs_are_identical():
 def test_pickle_and_spec():
     env = make(config=FilterConfig(goal_task=True), include_tank_in_obs=True)
     env.reset(seed=0)
-    env2 = pickle.loads(pickle.dumps(env))
-    with pytest.raises(gym.error.ResetNeeded):
-        env2.step(np.zeros(6))
+    env2 = pickle.loads(pickle.dumps(env))  # continues where env is: no reset needed
+    a = np.full(6, 0.3)
+    obs2, r2, *_ = env2.step(a)
+    obs, r, *_ = env.step(a)
+    np.testing.assert_array_equal(obs2, obs)  # the tank's energy (last entry) included
+    assert r2 == r
     env2.reset(seed=0)
     env2.step(np.zeros(6))
     assert env2.filter.config.goal_task
+    fresh = pickle.loads(pickle.dumps(make()))  # never reset: a usable env that needs reset()
+    with pytest.raises(gym.error.ResetNeeded):
+        fresh.step(np.zeros(6))
+    fresh.reset(seed=0)
+    fresh.step(np.zeros(6))
     rebuilt = gym.make(env.spec)
     assert isinstance(rebuilt, TankCBFSafetyFilter) and rebuilt.filter.config.goal_task
     assert rebuilt.include_tank_in_obs

@@ -69,28 +69,71 @@ def test_case17_no_leakage_across_reset():
     assert b_after_a == b_fresh
 
 
-def _continue(env, actions):
-    out = []
-    for a in actions:
-        obs, _, _, _, info = env.step(a)
-        out.append(obs.tobytes() + info["q_dot_safe"].tobytes())
-    return out
+def _canon(x):
+    """A comparable form of step/reset outputs, bit for bit (NaN included)."""
+    if isinstance(x, dict):
+        return tuple((k, _canon(v)) for k, v in x.items())
+    if isinstance(x, (tuple, list)):
+        return tuple(_canon(v) for v in x)
+    if isinstance(x, (str, type(None))):
+        return x
+    a = np.asarray(x)
+    return (type(x).__name__, a.dtype.str, a.shape, a.tobytes())
+
+
+def _make_env(filtered: bool, max_episode_steps: int):
+    kw = {**ENV_KW, "max_episode_steps": max_episode_steps}
+    if filtered:
+        return make_filtered("paper_passivity", env_kwargs=kw)
+    return gym.make("CollabUR10e-v0", scenario="paper_passivity", **kw)
+
+
+CLONE = {"pickle": lambda env: pickle.loads(pickle.dumps(env)), "deepcopy": copy.deepcopy}
+
+
+@pytest.mark.parametrize("filtered", [False, True], ids=["raw", "filtered"])
+@pytest.mark.parametrize("how", ["pickle", "deepcopy"])
+def test_case19_pickle_and_deepcopy_continue_the_same_trajectory(how, filtered):
+    """Cloned mid-episode (the operator holding the tool, F/T noise and dropout on, actions
+    clipped), inside gym.make's wrappers: the clone's observations, rewards, ends and infos (tank,
+    filter outputs) are bit-identical to the original's; the time limit's count and the seeds
+    carry over (both truncate at the same step, the next unseeded reset is the same)."""
+    n0, n1 = 560, 160  # the operator grabs the tool at t = 1.0 s (step 500)
+    env = _make_env(filtered, n0 + n1)
+    env.reset(seed=0)
+    actions = np.random.default_rng(0).uniform(-1.2, 1.2, (n0 + n1, 6))
+    for a in actions[:n0]:
+        env.step(a)
+    base = env.unwrapped
+    assert base._human_active and base.data.time > 1.0
+    clone = CLONE[how](env)
+    cb = clone.unwrapped
+    assert cb is not base and cb.data is not base.data
+    assert np.shares_memory(cb._v_qpos, cb.data.qpos)  # views into the clone's own MjData
+    assert not np.shares_memory(cb._v_qpos, base.data.qpos)
+    assert not np.shares_memory(cb._v_xfrc, base.data.xfrc_applied)
+    assert _canon(vars(cb.robot_state())) == _canon(vars(base.robot_state()))
+    if filtered:
+        assert clone.filter.tank_energy == env.filter.tank_energy
+        assert clone.filter.tank_energy < env.filter.config.T0  # the tank has been used
+    got = [_canon(clone.step(a)) for a in actions[n0:]]  # the clone first: nothing shared
+    outs = [env.step(a) for a in actions[n0:]]
+    assert got == [_canon(o) for o in outs]
+    infos = [o[4] for o in outs]
+    assert all(i["human_active"] for i in infos)
+    assert any(i["ft_dropout"] for i in infos) and any(i["action_clipped"] for i in infos)
+    assert [o[3] for o in outs] == [False] * (n1 - 1) + [True]  # TimeLimit's count carried
+    assert _canon(clone.reset()) == _canon(env.reset())  # np_random carried
 
 
 @pytest.mark.parametrize("how", ["pickle", "deepcopy"])
-def test_case19_pickle_and_deepcopy_continue_the_same_trajectory(how):
-    env = make_filtered("paper_passivity", env_kwargs=ENV_KW)
-    env.reset(seed=0)
-    actions = np.random.default_rng(0).uniform(-1, 1, (30, 6))
-    for a in actions[:10]:
-        env.step(a)
-    clone = pickle.loads(pickle.dumps(env)) if how == "pickle" else copy.deepcopy(env)
-    try:
-        assert _continue(clone, actions[10:]) == _continue(env, actions[10:])
-    except gym.error.ResetNeeded:
-        pytest.xfail("the environment pickles its constructor arguments only (EzPickle): a "
-                     "clone must be reset, it does not continue the trajectory (issue 6 case 19, "
-                     "open)")
+def test_case19_a_clone_of_an_env_never_reset_needs_reset(how):
+    for env in (_make_env(False, 100), _make_env(True, 100)):
+        clone = CLONE[how](env)
+        with pytest.raises(gym.error.ResetNeeded):
+            clone.step(np.zeros(6))
+        got = [_canon(clone.reset(seed=1))] + [_canon(clone.step(np.full(6, 0.5)))]
+        assert got == [_canon(env.reset(seed=1))] + [_canon(env.step(np.full(6, 0.5)))]
 
 
 def _factory():
