@@ -258,7 +258,8 @@ class SafetyFilter:
                 if not np.isfinite(getattr(state, name)).all():
                     return name
             return "state"  # finite entries whose sum overflows: not a usable state either
-        if self.config.goal_task and not np.isfinite(state.goal_pos).all():
+        if self.config.goal_task and not math.isfinite(sum(state.goal_pos.tolist())) \
+                and not np.isfinite(state.goal_pos).all():
             return "goal_pos"
         return None
 
