@@ -34,6 +34,7 @@ The option names each backend passes to its solver are checked against the insta
 from __future__ import annotations
 
 import functools
+import math
 from ctypes import c_int
 from typing import Any, Protocol
 
@@ -71,7 +72,16 @@ _PROXQP_INF = 1e20
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
     "daqp": {"primal_tol": 1e-9, "iter_limit": 1000},
     "piqp": {"eps_abs": 1e-9, "eps_rel": 1e-10},
-    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 1000},
+    # eps_abs alone leaves |q_dot - q_dot*| ~ 3e-5 on the recorded filter QPs; the duality-gap
+    # test brings it to 1e-8 (measured)
+    "proxqp": {
+        "eps_abs": 1e-10,
+        "eps_rel": 0.0,
+        "check_duality_gap": True,
+        "eps_duality_gap_abs": 1e-9,
+        "eps_duality_gap_rel": 0.0,
+        "max_iter": 1000,
+    },
     "osqp": {
         "eps_abs": 1e-9,
         "eps_rel": 0.0,
@@ -79,8 +89,9 @@ DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
         "polishing": True,
         "polish_refine_iter": 10,
     },
-    # 1e-10 makes Clarabel stop with InsufficientProgress on every recorded filter QP
-    "clarabel": {"tol_feas": 1e-9, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9},
+    # its defaults (1e-8): tighter, it stops short (InsufficientProgress, AlmostSolved) on more
+    # of the recorded filter QPs (1e-10: all of them; 1e-9: 46%; 1e-8: 28%, measured)
+    "clarabel": {},
     "quadprog": {},
 }
 
@@ -255,9 +266,15 @@ class DaqpBackend:
             self.scale_rows = bool(idx.size)
             contiguous = idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size))
             self._scale_idx = slice(int(idx[0]), int(idx[0]) + idx.size) if contiguous else idx
+            if not idx.size:
+                self._scale_idx = None
         self._G = np.empty((m, n))
         self._s = np.empty(m)
+        self._one_row = None
         if self._scale_idx is not None:  # views written in place each step
+            idx = np.arange(m)[self._scale_idx]
+            if idx.size == 1:
+                self._one_row = int(idx[0])
             self._G_sub = self._G[self._scale_idx]
             self._s_sub = self._s[: idx.size]
             self._s_col = self._s_sub[:, None]
@@ -282,7 +299,14 @@ class DaqpBackend:
             _copyto(Gs, G)
             bh = bu[n:]
             _copyto(bh, h)
-            if type(idx) is slice:
+            if self._one_row is not None:  # the filter's case: its passivity row
+                i = self._one_row
+                r = Gs[i]
+                nrm = math.sqrt(float(r @ r))
+                if nrm > 0.0:
+                    r *= 1.0 / nrm
+                    bh[i] /= nrm
+            elif type(idx) is slice:
                 sub = self._G_sub
                 s = _row_norms(sub, self._s_sub)
                 sub /= self._s_col
@@ -614,19 +638,25 @@ def make_backend(
     options: dict[str, Any] | None = None,
     slack_rows: np.ndarray | list[int] | None = None,
     warm_start: bool = False,
+    scale_rows: bool | str = "hard",
 ) -> QPBackend:
     """The backend ``name`` (see the module docstring) for a QP of ``n`` variables, ``m`` rows.
 
-    ``slack_rows`` is for ``"daqp-soft"`` only; ``warm_start`` for the own-API backends.
+    ``slack_rows``: the row of each slack column (needed by ``"daqp-soft"``; with ``"daqp"``,
+    ``scale_rows="hard"`` then scales the other rows only, else all of them; True/False: all or
+    none). ``warm_start``: for the own-API backends.
     """
     if name.startswith("qpsolvers:"):
         return QpsolversBackend(name.split(":", 1)[1], n, m, options)
     if name == "daqp":
-        return DaqpBackend(n, m, options, warm_start=warm_start)
+        if isinstance(scale_rows, str):  # "hard"
+            scale_rows = True if slack_rows is None else np.setdiff1d(np.arange(m), slack_rows)
+        return DaqpBackend(n, m, options, scale_rows=scale_rows, warm_start=warm_start)
     if name == "daqp-soft":
         if slack_rows is None:
             raise ValueError("backend 'daqp-soft' needs slack_rows (the row of each slack column)")
-        return DaqpSoftBackend(n, m, slack_rows, options, warm_start=warm_start)
+        return DaqpSoftBackend(n, m, slack_rows, options, scale_rows=scale_rows is not False,
+                               warm_start=warm_start)
     if name == "piqp":
         return PiqpBackend(n, m, options, warm_start)
     if name == "proxqp":
@@ -682,13 +712,8 @@ class FilterQPBackend:
         shape = G.shape
         inner = self._inner
         if shape != self._shape or inner is None:
-            rows = slack_structure(problem)
-            if self.name == "daqp":  # scale the hard rows only (see DaqpBackend)
-                inner = DaqpBackend(shape[1], shape[0], self.options,
-                                    scale_rows=np.setdiff1d(np.arange(shape[0]), rows))
-            else:
-                inner = make_backend(self.name, shape[1], shape[0], self.options, rows)
-            self._inner = inner
+            rows = slack_structure(problem)  # DAQP: its hard rows scaled only
+            inner = self._inner = make_backend(self.name, shape[1], shape[0], self.options, rows)
             self._shape = shape
         x, status = inner.solve(problem.P, problem.q, G, problem.h, problem.lb, problem.ub)
         self.last_status = status

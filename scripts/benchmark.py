@@ -8,8 +8,9 @@ cores, load average, library versions, git commit):
 1. **Filter step on recorded problems.** States recorded from scripted runs of four scenarios
    (free motion: ``default`` scene with the goal P-controller; obstacle pass, human interaction
    and tank at the floor: the paper's experiments ``obstacle``, ``guided``, ``passivity``), replayed
-   through :class:`filters.SafetyFilter` once per solver, round-robin state by state (so machine
-   noise hits every solver alike): median and p99 of a whole ``step`` and of its solve. Then every
+   through :class:`filters.SafetyFilter` once per solver, the solvers taking turns every 250
+   states (so the machine's load hits all alike): median and p99 of a whole ``step`` and of its
+   solve. Then every
    recorded QP solved alone by every backend (own APIs cold and warm, qpsolvers one-shot): time,
    the largest ``|q_dot - q_dot_ref|`` against a reference (Clarabel at tight tolerance, quadprog
    where Clarabel fails) and the largest row/bound violation. A backend *agrees* when it solves
@@ -171,23 +172,37 @@ def record(name: str, steps: int, total: int = 4500, seed: int = 0) -> Recording
 # ------------------------------------------------------------------------------------------
 # 1a. whole filter step, replayed
 # ------------------------------------------------------------------------------------------
+BLOCK = 250  # states per timing block: solvers take turns block by block
+
+
+def _blocks(n: int) -> list[slice]:
+    return [slice(i, min(i + BLOCK, n)) for i in range(0, n, BLOCK)]
+
+
 def replay_filters(recs: list[Recording], solvers: list[str]) -> dict[str, dict[str, Any]]:
-    """Each solver's filter replays every recording; round-robin per state."""
+    """Each solver's filter replays every recording in order; the solvers take turns every
+    :data:`BLOCK` states (so slow drifts of the machine's load hit all of them alike, while each
+    runs with its own data in cache, as it would in use)."""
     from filters import SafetyFilter
 
     out = {s: {"step": [], "solve": [], "fallbacks": 0, "commands": []} for s in solvers}
     for rec in recs:
         filters_ = {s: SafetyFilter(rec.config.replace(solver=s)) for s in solvers}
-        for s_k, q_nom in zip(rec.states, rec.q_nominal, strict=True):
+        for blk in _blocks(len(rec.states)):
+            states, q_noms = rec.states[blk], rec.q_nominal[blk]
             for name, flt in filters_.items():
-                t0 = _pc()
-                u = flt.step(s_k, q_nom)
-                t1 = _pc()
                 o = out[name]
-                o["step"].append(t1 - t0)
-                o["solve"].append(flt.last_solve_time_s)
-                o["fallbacks"] += flt.last_report.fallback
-                o["commands"].append(u)
+                step, solve, cmds = o["step"], o["solve"], o["commands"]
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    for s_k, q_nom in zip(states, q_noms, strict=True):
+                        t0 = _pc()
+                        u = flt.step(s_k, q_nom)
+                        step.append(_pc() - t0)
+                        solve.append(flt.last_solve_time_s)
+                        cmds.append(u)
+        for name, flt in filters_.items():
+            out[name]["fallbacks"] += flt.n_qp_failures
     return out
 
 
@@ -222,7 +237,7 @@ def _reference(problems: list) -> tuple[list, dict[str, int]]:
 
 
 def solve_alone(recs: list[Recording], variants: list[tuple[str, str, dict]]) -> dict[str, Any]:
-    """``variants``: (label, backend name, make_backend kwargs). Round-robin per problem."""
+    """``variants``: (label, backend name, make_backend kwargs); turns every BLOCK problems."""
     from filters.qp_backends import SOLVED, make_backend, max_violation, slack_structure
 
     res = {label: {"solve": [], "dq": 0.0, "viol": 0.0, "failures": 0, "problems": 0}
@@ -240,22 +255,25 @@ def solve_alone(recs: list[Recording], variants: list[tuple[str, str, dict]]) ->
         backends = {label: make_backend(name, n, m, slack_rows=rows, **kw)
                     for label, name, kw in variants}
         nq = rec.states[0].q.shape[0]
-        for prob, x_ref in zip(probs, ref, strict=True):
+        for blk in _blocks(len(probs)):
             for label, be in backends.items():
                 r = res[label]
+                answers = []
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    t0 = _pc()
-                    x, status = be.solve(*prob)
-                    t1 = _pc()
-                r["solve"].append(t1 - t0)
-                r["problems"] += 1
-                if status != SOLVED:
-                    r["failures"] += 1
-                    continue
-                r["viol"] = max(r["viol"], max_violation(x, *prob[2:]))
-                if x_ref is not None:
-                    r["dq"] = max(r["dq"], float(np.abs(x[:nq] - x_ref[:nq]).max()))
+                    for prob in probs[blk]:
+                        t0 = _pc()
+                        x, status = be.solve(*prob)
+                        r["solve"].append(_pc() - t0)
+                        answers.append((x.copy(), status))
+                for prob, x_ref, (x, status) in zip(probs[blk], ref[blk], answers, strict=True):
+                    r["problems"] += 1
+                    if status != SOLVED:
+                        r["failures"] += 1
+                        continue
+                    r["viol"] = max(r["viol"], max_violation(x, *prob[2:]))
+                    if x_ref is not None:
+                        r["dq"] = max(r["dq"], float(np.abs(x[:nq] - x_ref[:nq]).max()))
     out = {}
     for label, r in res.items():
         out[label] = {**_stats(r["solve"]), "max_dq": r["dq"], "max_violation": r["viol"],
@@ -389,18 +407,49 @@ def scaling(rec: Recording, solvers: list[str], n_states: int) -> dict[str, Any]
         filters_ = {s: SafetyFilter(rec.config.replace(solver=s)) for s in solvers}
         t = {s: [] for s in solvers}
         sv = {s: [] for s in solvers}
-        for s_k, q_nom in zip(states, rec.q_nominal, strict=False):
+        q_noms = rec.q_nominal[:n_states]
+        for blk in _blocks(len(states)):
             for name, flt in filters_.items():
-                t0 = _pc()
-                flt.step(s_k, q_nom)
-                t[name].append(_pc() - t0)
-                sv[name].append(flt.last_solve_time_s)
+                for s_k, q_nom in zip(states[blk], q_noms[blk], strict=True):
+                    t0 = _pc()
+                    flt.step(s_k, q_nom)
+                    t[name].append(_pc() - t0)
+                    sv[name].append(flt.last_solve_time_s)
         L = next(iter(filters_.values()))._assembler.layout
         for name in solvers:
             res[name] = {"step": _stats(t[name]), "solve": _stats(sv[name]),
                          "fallbacks": int(filters_[name].n_qp_failures)}
         out[kind] = {"obstacle_rows": int(states[0].points.shape[0]), "qp_rows": L.n_rows,
                      "qp_vars": L.nx, "solvers": res}
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# 4. the small things, timed in the same run
+# ------------------------------------------------------------------------------------------
+def micro(rec: Recording) -> dict[str, float]:
+    """Median [us] of a few primitives the fast path chose between, on a recorded QP."""
+    import timeit
+
+    import daqp
+
+    P, q, G, h, lb, ub = rec.problems[len(rec.problems) // 2]
+    n, m = P.shape[0], G.shape[0]
+    out = {}
+    buf = np.empty(n)
+
+    def t(fn, number=2000):
+        return min(timeit.repeat(fn, number=number, repeat=5)) / number * 1e6
+
+    out["np.clip (n,)"] = t(lambda: np.clip(ub, -1e30, 1e30, out=buf))
+    out["np.minimum (n,)"] = t(lambda: np.minimum(ub, 1e30, out=buf))
+    bu = np.r_[np.minimum(ub, 1e30), h]
+    bl = np.r_[np.maximum(lb, -1e30), np.full(m, -1e30)]
+    out["daqp.solve (one-shot, own API)"] = t(lambda: daqp.solve(P, q, G, bu, bl), 500)
+    model = daqp.Model()
+    model.setup(P, q, G, bu, bl)
+    out["daqp.Model.update + solve"] = t(lambda: (model.update(H=P, f=q, A=G, bupper=bu,
+                                                               blower=bl), model.solve()), 500)
     return out
 
 
@@ -470,6 +519,9 @@ def report(res: dict[str, Any]) -> str:
                              _g(rr["solve"]["median_us"]), rr["fallbacks"]])
         out.append(_fmt_table(["points", "obstacle rows", "QP vars x rows", "solver",
                                "step med [us]", "step p99", "solve med", "fallbacks"], rows))
+    if res.get("micro"):
+        out.append("\n4. Primitives (best of 5, us): " + "; ".join(
+            f"{k} {v:.2f}" for k, v in res["micro"].items()))
     return "\n".join(out)
 
 
@@ -514,6 +566,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     for name in OWN_API:
         variants.append((f"{name} (own API, cold)", name, {}))
         variants.append((f"{name} (own API, warm)", name, {"warm_start": True}))
+    variants += [("daqp (own API, cold, every row scaled)", "daqp", {"scale_rows": True}),
+                 ("daqp (own API, cold, no row scaled)", "daqp", {"scale_rows": False})]
     variants += [(f"qpsolvers:{s}", f"qpsolvers:{s}", {}) for s in QPSOLVERS
                  if s in qpsolvers.available_solvers]
     print("solving the recorded QPs alone ...", file=sys.stderr, flush=True)
@@ -527,6 +581,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         res["env"] = env_throughput(args.env_steps, args.blocks)
     print("scaling ...", file=sys.stderr, flush=True)
     res["scaling"] = scaling(recs[1], ["daqp", "piqp"], min(len(recs[1].states), 1000))
+    res["micro"] = micro(recs[1])
     res["wall_time_s"] = _pc() - t_start
     text = report(res)
     print(text)
