@@ -237,7 +237,8 @@ class DaqpBackend:
     (1e-11) linearly dependent: a hard row with coefficients ~1e-5 against ``P ~ 1e4`` is then
     ignored (measured: violated by 2e-5). A soft row cannot be: its slack column alone gives it
     ``1 / (2 l)`` there. The filter's adapter scales its hard rows only (scaling all of them costs
-    ~5 us a step, measured).
+    ~5 us a step, measured); a single hard row (the filter's passivity row) only when its norm is
+    outside [1e-3, 1e3].
     """
 
     name = "daqp"
@@ -294,19 +295,23 @@ class DaqpBackend:
         _minimum(ub, _DAQP_INF, out=bu[:n])  # +inf -> DAQP's 1e30 (ufuncs: np.clip is slower)
         _maximum(lb, -_DAQP_INF, out=self._blower[:n])
         idx = self._scale_idx
-        if idx is not None:  # some rows
+        bh = bu[n:]
+        if self._one_row is not None:  # the filter's case: its passivity row
+            i = self._one_row
+            r = G[i]
+            nrm = math.sqrt(float(r @ r))
+            _copyto(bh, h)
+            if not 1e-3 <= nrm <= 1e3 and nrm > 0.0:  # else well scaled: passed as it is
+                Gs = self._G
+                _copyto(Gs, G)
+                Gs[i] *= 1.0 / nrm
+                bh[i] /= nrm
+                G = Gs
+        elif idx is not None:  # some rows
             Gs = self._G
             _copyto(Gs, G)
-            bh = bu[n:]
             _copyto(bh, h)
-            if self._one_row is not None:  # the filter's case: its passivity row
-                i = self._one_row
-                r = Gs[i]
-                nrm = math.sqrt(float(r @ r))
-                if nrm > 0.0:
-                    r *= 1.0 / nrm
-                    bh[i] /= nrm
-            elif type(idx) is slice:
+            if type(idx) is slice:
                 sub = self._G_sub
                 s = _row_norms(sub, self._s_sub)
                 sub /= self._s_col
@@ -320,11 +325,11 @@ class DaqpBackend:
         elif self.scale_rows:  # every row
             s = _row_norms(G, self._s)
             _divide(G, s[:, None], out=self._G)
-            _divide(h, s, out=bu[n:])
+            _divide(h, s, out=bh)
             G = self._G
         else:
-            bu[n:] = h
-        _minimum(bu[n:], _DAQP_INF, out=bu[n:])
+            _copyto(bh, h)
+        _minimum(bh, _DAQP_INF, out=bh)
         model = self._model
         if self._ready and self.warm_start:
             flag = model.update(H=P, f=q, A=G, bupper=bu, blower=self._blower)
