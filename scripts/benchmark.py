@@ -91,9 +91,14 @@ def _pin_one_core() -> None:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
 
 
-def _stats(t: list[float] | np.ndarray) -> dict[str, float]:
+def _stats(t: list[float] | np.ndarray, block: int = 250) -> dict[str, float]:
+    """Median, p99 and mean [us]; ``p99_quiet_us``: the smallest p99 of consecutive runs of
+    ``block`` samples (the least disturbed stretch: on a shared machine the overall p99 is the
+    scheduler's, a few ms whenever another process takes the core)."""
     a = np.asarray(t) * 1e6
+    chunks = [a[i: i + block] for i in range(0, a.size - block + 1, block)] or [a]
     return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)),
+            "p99_quiet_us": float(min(np.percentile(c, 99) for c in chunks)),
             "mean_us": float(a.mean())}
 
 
@@ -480,9 +485,10 @@ def report(res: dict[str, Any]) -> str:
     rows = []
     for name, r in f["replay"].items():
         rows.append([name, _g(r["step"]["median_us"]), _g(r["step"]["p99_us"]),
+                     _g(r["step"]["p99_quiet_us"]),
                      _g(r["solve"]["median_us"]), _g(r["solve"]["p99_us"]),
                      _g(r["max_du_vs_quadprog_filter"]), r["fallbacks"]])
-    out.append(_fmt_table(["filter solver", "step med [us]", "step p99", "solve med",
+    out.append(_fmt_table(["filter solver", "step med [us]", "step p99", "p99 quiet", "solve med",
                            "solve p99", "max |u - u_quadprog|", "fallbacks"], rows))
     out.append(f"\n   Recorded QPs solved alone ({f['n_states']} problems; reference: "
                f"{f['alone']['_reference']})")
@@ -490,9 +496,10 @@ def report(res: dict[str, Any]) -> str:
     for label, r in f["alone"].items():
         if label.startswith("_"):
             continue
-        rows.append([label, _g(r["median_us"]), _g(r["p99_us"]), _g(r["max_dq"]),
+        rows.append([label, _g(r["median_us"]), _g(r["p99_us"]), _g(r["p99_quiet_us"]),
+                     _g(r["max_dq"]),
                      _g(r["max_violation"]), r["failures"], "yes" if r["agrees"] else "NO"])
-    out.append(_fmt_table(["backend", "solve med [us]", "p99", "max |dq| vs ref",
+    out.append(_fmt_table(["backend", "solve med [us]", "p99", "p99 quiet", "max |dq| vs ref",
                            "max row viol", "failures", "agrees"], rows))
     e = res.get("env")
     if e:
@@ -515,10 +522,11 @@ def report(res: dict[str, Any]) -> str:
         for kind, r in s.items():
             for name, rr in r["solvers"].items():
                 rows.append([kind, r["obstacle_rows"], f"{r['qp_vars']}x{r['qp_rows']}", name,
-                             _g(rr["step"]["median_us"]), _g(rr["step"]["p99_us"]),
+                             _g(rr["step"]["median_us"]), _g(rr["step"]["p99_quiet_us"]),
                              _g(rr["solve"]["median_us"]), rr["fallbacks"]])
         out.append(_fmt_table(["points", "obstacle rows", "QP vars x rows", "solver",
-                               "step med [us]", "step p99", "solve med", "fallbacks"], rows))
+                               "step med [us]", "step p99 quiet", "solve med", "fallbacks"],
+                              rows))
     if res.get("micro"):
         out.append("\n4. Primitives (best of 5, us): " + "; ".join(
             f"{k} {v:.2f}" for k, v in res["micro"].items()))
