@@ -397,8 +397,8 @@ class SafetyFilter:
         L = asm.layout
         objective = math.nan
         if status == "solved":
-            objective = objective_value(x, n, W, q_ref, asm.slack_weights)
-            if not self._no_worse_than_stopping(problem, x, W, q_ref, objective):
+            objective, f_stop, slack = asm.answer_summary(x, W, q_ref, cfg.residual_tol)
+            if not self._no_worse_than_stopping(problem, x, W, q_ref, objective, f_stop):
                 status = "suboptimal"
         if status == "solved":
             q_safe = np.maximum(x[:n], asm.lb_q)
@@ -406,13 +406,15 @@ class SafetyFilter:
             passivity_active = False
             flow_safe = None
             if cfg.use_tank:
-                rhs = T_before - cfg.eps  # >= 0
+                # >= 0; T can sit a rounding error (~1e-17) below eps after a step that drained
+                # the tank to the floor, and a negative rhs would make the repair below scale
+                # q_safe *up* (rhs / -flow > 1) past the speed bounds
+                rhs = max(T_before - cfg.eps, 0.0)
                 flow = flow_safe = float(a @ q_safe)
                 if flow < -rhs:  # within residual_tol: scale towards 0, which satisfies the row
                     q_safe *= rhs / -flow
                     flow_safe = None  # a . q_safe changed
                 passivity_active = flow <= -rhs + cfg.residual_tol and bool(a.any())
-            slack = asm.slack_max(x)
             fallback = False
         else:
             q_safe = np.zeros(n)
@@ -449,16 +451,18 @@ class SafetyFilter:
         report.step_time_s = time.perf_counter() - t_start
         return q_safe.copy()
 
-    def _no_worse_than_stopping(self, problem, x, W, q_ref, f_x: float | None = None) -> bool:
+    def _no_worse_than_stopping(self, problem, x, W, q_ref, f_x: float | None = None,
+                                f_0: float | None | bool = False) -> bool:
         """The objective at ``x`` is at most that of ``q_dot = 0`` with the smallest slacks it
         needs (``delta = max(0, -h)`` on the soft rows), a feasible point whenever the hard rows
         hold at 0 (True when they do not: no such reference point). Tolerance: every variable off
         by ``residual_tol`` (an interior-point solver leaves slacks slightly above 0).
         ``problem`` must be the assembler's live problem; ``f_x``: the objective at ``x`` if
-        already known."""
+        already known; ``f_0``: the stopping objective if known (None: 0 violates a hard row)."""
         asm = self._assembler
         tol = self.config.residual_tol
-        f_0 = asm.stop_objective(W, q_ref, tol)
+        if f_0 is False:
+            f_0 = asm.stop_objective(W, q_ref, tol)
         if f_0 is None:
             return True  # 0 violates a hard row: nothing to compare with
         if f_x is None:

@@ -167,6 +167,9 @@ class QPAssembler:
             self._soft_rows = soft_rows
         self._hard_rows = hard_rows if hard_rows.size else None
         self.slack_weight_sum = float(self.slack_weights.sum())
+        self._sw_list = self.slack_weights.tolist()
+        self._soft_row_list = soft_rows.tolist()
+        self._hard_row_list = hard_rows.tolist()
         #: ``(name, (start, stop))`` per family: its slack entries ``x[start:stop]`` (None: hard)
         self._slack_spans = tuple(
             (name, None if cols is None else (cols.start, cols.stop))
@@ -231,6 +234,34 @@ class QPAssembler:
         d = np.minimum(h[self._soft_rows], 0.0)  # -max(0, -h): the same square
         d *= d
         return float(W * (q_dot_ref @ q_dot_ref) + self.slack_weights @ d)
+
+    def answer_summary(self, x: np.ndarray, W: float, q_dot_ref: np.ndarray, tol: float
+                       ) -> tuple[float, float | None, dict[str, float]]:
+        """``(objective at x, stop_objective(W, q_dot_ref, tol), slack_max(x))`` in one pass of
+        scalar arithmetic over ``x``, ``q_dot_ref`` and ``h`` (cheaper than eleven numpy calls on
+        arrays this small; equal to :func:`objective_value` and the two methods up to rounding)."""
+        n = self.layout.n
+        xs = x.tolist()
+        qr = q_dot_ref.tolist()
+        sw = self._sw_list
+        e2 = r2 = 0.0
+        for xi, ri in zip(xs[:n], qr, strict=True):
+            d = xi - ri
+            e2 += d * d
+            r2 += ri * ri
+        s_x = s_0 = 0.0
+        hl = self.h.tolist()
+        for w, d, i in zip(sw, xs[n:], self._soft_row_list, strict=True):
+            s_x += w * (d * d)
+            v = hl[i]
+            if v < 0.0:
+                s_0 += w * (v * v)
+        f_0 = W * r2 + s_0
+        if self._hard_row_list and min(hl[i] for i in self._hard_row_list) < -tol:
+            f_0 = None
+        slack = {name: (0.0 if span is None else max(xs[span[0]: span[1]]))
+                 for name, span in self._slack_spans}
+        return W * e2 + s_x, f_0, slack
 
     def slack_max(self, x: np.ndarray) -> dict[str, float]:
         """Largest slack of each row family at ``x`` (0.0 for hard families)."""
