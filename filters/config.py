@@ -79,9 +79,13 @@ class FilterConfig:
         previous command that are widened to always contain 0 (so zero velocity stays feasible).
 
     Solver
-        ``solver``: any name in ``qpsolvers.available_solvers`` (or a backend registered in
-        :data:`filters.qp.SOLVER_BACKENDS`); ``solver_options``: keyword options passed to it (for
-        PIQP the names are checked against its settings, since qpsolvers drops unknown ones
+        ``solver``: ``"daqp"`` (the default: DAQP's own API, workspace reused, the fastest
+        solver that agrees on every recorded problem, see BENCHMARKS.md), ``"piqp"``,
+        ``"proxqp"``, ``"daqp-soft"`` (own APIs, :mod:`filters.qp_backends`),
+        ``"qpsolvers:<name>"`` or a bare qpsolvers name such as ``"quadprog"`` (through
+        ``qpsolvers.solve_problem``), or a backend registered in
+        :data:`filters.qp.SOLVER_BACKENDS`; ``solver_options``: keyword options passed to it (the
+        names are checked against the solver's settings, since qpsolvers drops unknown ones
         silently); ``residual_tol``: the largest constraint violation accepted from a solver, in
         the units of each row, whatever status it reports; ``intervention_tol`` [rad/s]: a
         correction ``||q_dot_safe - q_dot_nominal||`` above it counts as an intervention.
@@ -130,7 +134,7 @@ class FilterConfig:
     qd_max: tuple[float, ...] = UR10E_QD_MAX
     qdd_max: tuple[float, ...] | None = None
     # --- solver
-    solver: str = "piqp"
+    solver: str = "daqp"
     solver_options: Mapping[str, Any] = field(default_factory=dict)
     residual_tol: float = 1e-6
     intervention_tol: float = 1e-6

@@ -347,11 +347,17 @@ def make_backend(name: str, options: Mapping[str, Any] | None = None):
 def check_solver_options(name: str, options: Mapping[str, Any]) -> list[str]:
     """Option names the solver does not know (qpsolvers would drop them silently).
 
-    Checked for PIQP (against its settings object); other solvers report their own errors.
+    Checked against the installed library's settings (:func:`filters.qp_backends.known_options`)
+    for daqp, piqp, proxqp, osqp, clarabel, quadprog, by their plain, ``"qpsolvers:"`` or
+    fast-path names; other solvers report their own errors.
     """
-    if name == "piqp" and options:
-        import piqp
+    if not options:
+        return []
+    from .qp_backends import known_options
 
-        settings = piqp.DenseSolver().settings
-        return sorted(k for k in options if not hasattr(settings, k))
-    return []
+    solver = name.split(":", 1)[1] if name.startswith("qpsolvers:") else name
+    try:
+        known = known_options("daqp" if solver == "daqp-soft" else solver)
+    except ValueError:
+        return []  # a solver without a settings list here: it reports its own errors
+    return sorted(k for k in options if k not in known)

@@ -92,7 +92,7 @@ def test_fast_paths_one_option_away(name):
 
 
 def test_unknown_fast_path_option_raises():
-    with pytest.raises(ValueError, match="unknown daqp option.*'primal_tolerance'"):
+    with pytest.raises(ValueError, match="unknown.*option.*'primal_tolerance'"):
         SafetyFilter(solver="daqp", solver_options={"primal_tolerance": 1e-9})
 
 

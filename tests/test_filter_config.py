@@ -18,7 +18,7 @@ def test_paper_defaults():
                                                                         0.002)
     assert c.M == (0.75,) * 3 + (0.25,) * 3
     assert c.D == (0.05,) * 3 + (0.025,) * 3
-    assert c.goal_task is False and c.use_tank is True and c.solver == "piqp"
+    assert c.goal_task is False and c.use_tank is True and c.solver == "daqp"  # BENCHMARKS.md
     np.testing.assert_allclose(c.qd_max, np.radians([120, 120, 180, 180, 180, 180]))
     assert c.slack_weight_obstacle >= 1e5 * c.slack_weight_goal  # safety far above the task
 
@@ -66,7 +66,7 @@ def test_piqp_option_names_exist():
     """qpsolvers drops unknown PIQP settings silently: the names we accept must be real ones."""
     assert check_solver_options("piqp", {"eps_abs": 1e-9, "max_iter": 50}) == []
     assert check_solver_options("piqp", {"eps_absolute": 1e-9}) == ["eps_absolute"]
-    FilterConfig(solver_options={"eps_abs": 1e-9})
+    FilterConfig(solver="piqp", solver_options={"eps_abs": 1e-9})
 
 
 def test_config_is_frozen_and_pickles_with_a_schedule():
