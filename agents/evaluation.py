@@ -38,6 +38,7 @@ __all__ = [
     "evaluate",
     "format_table",
     "plot_run",
+    "plot_training",
     "run_episode",
     "summarize",
     "write_csv",
@@ -260,6 +261,55 @@ def plot_run(path: str | Path, records: Sequence[dict[str, Any]], traces: Sequen
     fig.suptitle(f"{title}: {len(records)} episodes, success "
                  f"{np.mean([r['success'] for r in records]):.0%}, "
                  f"{n_viol} with a violation")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_training(path: str | Path, runs: dict[str, str | Path]) -> Path:
+    """Training curves of runs of ``agents.train``: cumulative violation steps (TensorBoard's
+    ``safety/violations_total``) and episode return and length (the Monitor CSVs) against the
+    policy steps. ``runs``: label -> run directory."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
+    for label, run in runs.items():
+        run = Path(run)
+        events = sorted((run / "tb").glob("*/events.out.tfevents.*"))
+        if events:
+            ev = EventAccumulator(str(events[-1].parent))
+            ev.Reload()
+            if "safety/violations_total" in ev.Tags()["scalars"]:
+                s = ev.Scalars("safety/violations_total")
+                ax[0].plot([e.step for e in s], [e.value for e in s], label=label)
+        rows = []
+        for f in sorted((run / "monitor").glob("*.monitor.csv")):
+            rows += list(csv.DictReader(f.read_text().splitlines()[1:]))
+        if rows:
+            rows.sort(key=lambda r: float(r["t"]))
+            steps = np.cumsum([int(r["l"]) for r in rows])
+            k = min(10, len(rows))
+            kernel = np.ones(k) / k
+            ret = np.convolve([float(r["r"]) for r in rows], kernel, mode="valid")
+            length = np.convolve([int(r["l"]) for r in rows], kernel, mode="valid")
+            ax[1].plot(steps[k - 1:], ret, label=label)
+            ax[2].plot(steps[k - 1:], length, label=label)
+    ax[0].set(xlabel="policy steps (50 Hz)", ylabel="violation steps (500 Hz), cumulative",
+              title="safety violations during training")
+    ax[1].set(xlabel="policy steps (50 Hz)", ylabel="episode return (mean of 10)",
+              title="episode return")
+    ax[2].set(xlabel="policy steps (50 Hz)", ylabel="episode length [policy steps] (mean of 10)",
+              title="episode length (500: time limit; less: goal reached)")
+    for a in ax:
+        a.legend()
+        a.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

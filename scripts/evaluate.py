@@ -10,6 +10,9 @@ A model is rebuilt with the environment of its ``config.json`` (scenario, action
 config); ``--filter`` chooses filter on, off or both (default: as trained for a model, on for a
 scripted policy). Episode ``i`` is reset with ``--seed + i``, the same seeds for every run.
 
+``--training-curves RUN [RUN ...]`` plots the training curves of runs instead
+(``eval_training.png``: cumulative violation steps, episode return and length).
+
 Writes under ``--out``: ``summary.json`` (one summary per run), ``episodes.csv`` (one row per run
 and episode, column ``run``) and one plot per run, ``eval_<run>.png``; prints a table.
 """
@@ -39,6 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m scripts.evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--training-curves", nargs="+", metavar="RUN",
+                     help="instead: plot the training curves of these run directories "
+                          "(violations, return, length) into --out/eval_training.png")
     src.add_argument("--model", help="a run directory of scripts.train or its model.zip")
     src.add_argument("--policy", choices=list_policies(), help="a scripted policy")
     p.add_argument("--filter", choices=("on", "off", "both"), default=None,
@@ -59,6 +65,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
+    if args.training_curves:
+        from agents.evaluation import plot_training
+
+        out = Path(args.out or "runs/eval")
+        png = plot_training(out / "eval_training.png",
+                            {Path(r).name: r for r in args.training_curves})
+        print(f"wrote {png}")
+        return {"training_curves": [str(r) for r in args.training_curves]}
     if args.episodes < 1:
         raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
     if args.model:
