@@ -1,6 +1,6 @@
 """Benchmarks of the safety filter and the environment (issue 5; DESIGN.md section 7).
 
-    python -m scripts.benchmark [--out FILE.json] [--steps 1500] [--quick]
+    python -m scripts.benchmark [--out FILE.json] [--steps 1500] [--profile] [--quick]
 
 Pinned to one core. Prints three tables and writes them as JSON with the machine (CPU model,
 cores, load average, library versions, git commit):
@@ -20,6 +20,8 @@ cores, load average, library versions, git commit):
    ``info``), their ratio, the filtered env with PIQP, 4 filtered copies in a ``SyncVectorEnv``.
 3. **Scaling**: filter step against the number of obstacle rows (the TCP only, every link, two
    obstacles = every link twice).
+4. Primitives the fast path chose between (np.clip vs np.minimum, DAQP one-shot vs Model).
+5. With ``--profile``: cProfile of the raw and the filtered env, the functions with most own time.
 
 Timings on a shared machine are noisy: compare figures of one run (ratios), not across runs.
 """
@@ -430,6 +432,58 @@ def scaling(rec: Recording, solvers: list[str], n_states: int) -> dict[str, Any]
 
 
 # ------------------------------------------------------------------------------------------
+# 5. where the time goes (cProfile)
+# ------------------------------------------------------------------------------------------
+def profile_envs(steps: int, top: int = 18) -> dict[str, Any]:
+    """cProfile of the raw and the filtered env (random actions): the functions with the most
+    own time, as [us per env step] under the profiler (which inflates Python calls: read the
+    shares, and the unprofiled per-step time next to them)."""
+    import cProfile
+    import pstats
+
+    import gymnasium as gym
+
+    from filters import TankCBFSafetyFilter
+
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, 6)).astype(np.float32)
+    out = {}
+    for label, env in (("raw_env", gym.make("CollabUR10e-v0", max_episode_steps=10**9)),
+                       ("filtered_env", TankCBFSafetyFilter(
+                           gym.make("CollabUR10e-v0", max_episode_steps=10**9)))):
+        env.reset(seed=0)
+
+        def run(env=env):
+            for a in actions:
+                _, _, term, trunc, _ = env.step(a)
+                if term or trunc:
+                    env.reset()
+
+        run()
+        t0 = _pc()
+        run()
+        unprofiled = (_pc() - t0) / steps * 1e6
+        prof = cProfile.Profile()
+        prof.enable()
+        run()
+        prof.disable()
+        st = pstats.Stats(prof)
+        total = sum(v[2] for v in st.stats.values())  # own time of everything
+        rows = sorted(st.stats.items(), key=lambda kv: -kv[1][2])[:top]
+        out[label] = {
+            "unprofiled_us_per_step": unprofiled,
+            "profiled_us_per_step": total / steps * 1e6,
+            "top_own_time": [
+                {"function": f"{os.path.relpath(k[0]) if k[0].startswith('/') else k[0]}:"
+                             f"{k[1]}({k[2]})",
+                 "own_us": v[2] / steps * 1e6, "cum_us": v[3] / steps * 1e6,
+                 "share": v[2] / total}
+                for k, v in rows],
+        }
+        env.close()
+    return out
+
+
+# ------------------------------------------------------------------------------------------
 # 4. the small things, timed in the same run
 # ------------------------------------------------------------------------------------------
 def micro(rec: Recording) -> dict[str, float]:
@@ -527,6 +581,13 @@ def report(res: dict[str, Any]) -> str:
         out.append(_fmt_table(["points", "obstacle rows", "QP vars x rows", "solver",
                                "step med [us]", "step p99 quiet", "solve med", "fallbacks"],
                               rows))
+    if res.get("profile"):
+        for label, r in res["profile"].items():
+            out.append(f"\n5. cProfile of {label}: {r['unprofiled_us_per_step']:.1f} us/step "
+                       f"unprofiled, {r['profiled_us_per_step']:.1f} profiled; most own time:")
+            out.append(_fmt_table(["function", "own [us/step]", "cum", "share"], [
+                [e["function"], f"{e['own_us']:.1f}", f"{e['cum_us']:.1f}",
+                 f"{100 * e['share']:.0f}%"] for e in r["top_own_time"]]))
     if res.get("micro"):
         out.append("\n4. Primitives (best of 5, us): " + "; ".join(
             f"{k} {v:.2f}" for k, v in res["micro"].items()))
@@ -542,6 +603,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--blocks", type=int, default=5, help="interleaved timing blocks (env)")
     ap.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
     ap.add_argument("--skip-env", action="store_true", help="leave out part 2")
+    ap.add_argument("--profile", action="store_true",
+                    help="add part 5: cProfile of the raw and the filtered env")
     args = ap.parse_args(argv)
     if args.quick:
         args.steps, args.env_steps, args.blocks = 100, 200, 2
@@ -590,6 +653,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     print("scaling ...", file=sys.stderr, flush=True)
     res["scaling"] = scaling(recs[1], ["daqp", "piqp"], min(len(recs[1].states), 1000))
     res["micro"] = micro(recs[1])
+    if args.profile:
+        print("profiling the envs ...", file=sys.stderr, flush=True)
+        res["profile"] = profile_envs(args.env_steps)
     res["wall_time_s"] = _pc() - t_start
     text = report(res)
     print(text)
