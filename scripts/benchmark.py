@@ -356,18 +356,32 @@ def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
     for _ in range(blocks):
         for k, fn in variants.items():
             times[k].append(fn())
-    # where the filtered step goes: the filter's own step, robot_state()
-    flt = filt_env.filter
-    step_t, state_t = [], []
-    u = filt_env.env.unwrapped
+    # where the filtered step goes: each part timed inside the wrapper's step (wall clock)
+    parts: dict[str, float] = {}
+
+    def timed(obj, name, key):
+        fn = getattr(obj, name)
+
+        def wrapper(*a, **k):
+            t0 = _pc()
+            r = fn(*a, **k)
+            parts[key] = parts.get(key, 0.0) + _pc() - t0
+            return r
+        setattr(obj, name, wrapper)
+
+    timed(filt_env.filter, "step", "filter.step")
+    timed(filt_env.env, "step", "env.step (gym.make stack)")
+    timed(filt_env.env.unwrapped, "robot_state", "env.robot_state()")
+    timed(filt_env.filter, "evaluate", "filter.evaluate (info of the new state)")
     filt_env.reset(seed=seed)
-    for a in actions[: min(steps, 2000)]:
+    n_parts = min(steps, 2000)
+    t0 = _pc()
+    for a in actions[:n_parts]:
         filt_env.step(a)
-        step_t.append(flt.last_report.step_time_s)
-        t0 = _pc()
-        u._pjac_valid = u._J_valid = False  # as on a fresh step
-        u.robot_state()
-        state_t.append(_pc() - t0)
+    whole = (_pc() - t0) / n_parts
+    out_parts = {k: v / n_parts * 1e6 for k, v in parts.items()}
+    out_parts["rest of the wrapper"] = whole * 1e6 - sum(out_parts.values())
+    out_parts["whole filtered step"] = whole * 1e6
     for e in (raw_env, filt_env, piqp_env, venv):
         e.close()
     out = {}
@@ -379,8 +393,7 @@ def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
     out["ratio_filtered_over_raw"] = out["filtered_env"]["us_per_step"] / raw
     out["ratio_filtered_piqp_over_raw"] = (out["filtered_env_piqp"]["us_per_step"]
                                            / out["raw_env"]["us_per_step"])
-    out["filter_step_in_env"] = _stats(step_t)
-    out["robot_state_fresh"] = _stats(state_t)
+    out["filtered_step_parts_us"] = out_parts
     out["default_solver"] = FilterConfig().solver
     return out
 
@@ -566,9 +579,8 @@ def report(res: dict[str, Any]) -> str:
         out.append(f"   filtered / raw step time: {e['ratio_filtered_over_raw']:.2f} "
                    f"(default solver {e['default_solver']!r}); with PIQP: "
                    f"{e['ratio_filtered_piqp_over_raw']:.2f}")
-        out.append(f"   inside the filtered step: filter.step median "
-                   f"{e['filter_step_in_env']['median_us']:.1f} us, robot_state() (fresh) median "
-                   f"{e['robot_state_fresh']['median_us']:.1f} us")
+        out.append("   inside the filtered step (mean us): " + ", ".join(
+            f"{k} {v:.1f}" for k, v in e["filtered_step_parts_us"].items()))
     s = res.get("scaling")
     if s:
         out.append("\n3. Scaling: filter step against the obstacle rows (obstacle-pass states)")
