@@ -228,8 +228,8 @@ class DaqpBackend:
     the rows after. ``Model.update`` copies the new data and refreshes DAQP's internal LDP form
     (one Cholesky of P). ``warm_start=True`` starts each solve from the previous step's active
     set; off (the default), each solve starts from the empty set, so the answer depends on this
-    step's data only (bit for bit: a pickled and restored filter continues identically) and costs
-    the same on this project's QPs (measured: 15.1 vs 15.6 us median).
+    step's data only (bit for bit: a pickled and restored filter continues identically), at ~2 us
+    more on this project's QPs (11.6 vs 9.6 us median, BENCHMARKS.md).
 
     ``scale_rows`` (default True: every row; or the indices of the rows to scale; False: none):
     a row ``G_i x <= h_i`` is passed divided by ``||G_i||`` (the same half-space). DAQP does not
@@ -474,7 +474,7 @@ class DaqpSoftBackend:
 class PiqpBackend:
     """PIQP's dense interior-point solver, ``setup`` once, then ``update`` (``warm_start=True``) or
     ``setup`` again each step (the default: the answer depends on this step's data only, at the
-    same cost on this project's QPs, measured 113-122 us either way).
+    same cost on this project's QPs: 103 us either way, BENCHMARKS.md).
 
     PIQP reads ``P``'s upper triangle and wants column-major matrices: the caller's (row-major)
     ``G`` is copied into a column-major buffer, ``P`` (symmetric) is passed transposed, free.
