@@ -75,6 +75,8 @@ def test_tiny_training_under_the_filter(algo, tmp_path):
     assert report["runs"]["filter_on"]["summary"]["tank_energy_min"] >= 0.1 - 1e-9
     lines = (eval_dir / "episodes.csv").read_text().splitlines()
     assert len(lines) == 1 + 4 and lines[0].startswith("run,episode,seed,return")
+    evaluate_script.main(["--training-curves", str(out), "--out", str(eval_dir)])
+    assert (eval_dir / "eval_training.png").stat().st_size > 10_000
 
 
 def test_train_rejects_bad_arguments(tmp_path):
