@@ -23,7 +23,7 @@ import gymnasium as gym
 
 from agents.wrappers import ActionRepeat
 
-__all__ = ["ENV_ID", "EnvConfig", "load_run_config", "make_env", "save_run_config"]
+__all__ = ["ENV_ID", "EnvConfig", "git_state", "load_run_config", "make_env", "save_run_config"]
 
 ENV_ID = "CollabUR10e-v0"
 
@@ -124,3 +124,19 @@ def load_run_config(path: str | Path) -> dict[str, Any]:
     if "env" not in config:
         raise ValueError(f"{path} has no 'env' section")
     return config
+
+
+def git_state() -> dict[str, Any] | None:
+    """The commit of the source tree and whether envs/, filters/ or agents/ had local changes."""
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
+                                text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "envs", "filters",
+                                "agents"], cwd=root, capture_output=True, text=True, timeout=10,
+                               check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {"commit": commit, "dirty": bool(dirty)}

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.callbacks import SafetyLoggingCallback
-from agents.env_factory import EnvConfig, make_env, save_run_config
+from agents.env_factory import EnvConfig, git_state, make_env, save_run_config
 
 __all__ = ["ALGOS", "DEFAULT_HYPERPARAMS", "load_model", "train"]
 
@@ -32,22 +32,6 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
     "sac": {"learning_starts": 1000, "policy_kwargs": {"net_arch": [128, 128]}},
     "ppo": {"n_steps": 1024, "batch_size": 64, "policy_kwargs": {"net_arch": [64, 64]}},
 }
-
-
-def _git_state() -> dict[str, Any] | None:
-    """The commit of the source tree and whether envs/, filters/ or agents/ had local changes."""
-    import subprocess
-
-    root = Path(__file__).resolve().parent.parent
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
-                                text=True, timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "envs", "filters",
-                                "agents"], cwd=root, capture_output=True, text=True, timeout=10,
-                               check=True).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return {"commit": commit, "dirty": bool(dirty)}
 
 
 def _algo_class(algo: str):
@@ -108,7 +92,7 @@ def train(
         "env": env_config.to_dict(),
         "hyperparams": params,
         "command": command,
-        "git": _git_state(),
+        "git": git_state(),
         "versions": {
             "python": sys.version.split()[0],
             "stable_baselines3": stable_baselines3.__version__,

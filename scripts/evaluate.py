@@ -23,7 +23,7 @@ import argparse
 import json
 from pathlib import Path
 
-from agents.env_factory import EnvConfig, make_env
+from agents.env_factory import EnvConfig, git_state, make_env
 from agents.evaluation import evaluate, format_table, plot_run, summarize, write_csv
 from agents.policies import list_policies, make_policy
 
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> dict:
                      tank_floor=tank_floor)
 
     report = {"source": source, "episodes": args.episodes, "seed": args.seed,
-              "deterministic": not args.stochastic, "runs": result}
+              "deterministic": not args.stochastic, "git": git_state(), "runs": result}
     (out / "summary.json").write_text(json.dumps(report, indent=2) + "\n")
     write_csv(out / "episodes.csv", all_rows)
     print(f"{name}: {args.episodes} episodes, seeds {args.seed}..{args.seed + args.episodes - 1}")
