@@ -283,6 +283,7 @@ class DaqpBackend:
         self._bupper = np.empty(n + m)
         self._blower = np.empty(n + m)
         self._blower[n:] = -_DAQP_INF
+        self._bu_x, self._bu_rows, self._bl_x = self._bupper[:n], self._bupper[n:], self._blower[:n]
         self._sense0 = np.zeros(n + m, dtype=c_int)  # all inactive (cold start)
         self._sense = self._sense0.copy()
         self._ready = False
@@ -290,22 +291,21 @@ class DaqpBackend:
         self.iterations = 0
 
     def solve(self, P, q, G, h, lb, ub):  # noqa: D102 (QPBackend)
-        n = self.n
         bu = self._bupper
-        _minimum(ub, _DAQP_INF, out=bu[:n])  # +inf -> DAQP's 1e30 (ufuncs: np.clip is slower)
-        _maximum(lb, -_DAQP_INF, out=self._blower[:n])
+        _minimum(ub, _DAQP_INF, out=self._bu_x)  # +inf -> DAQP's 1e30 (np.clip is slower)
+        _maximum(lb, -_DAQP_INF, out=self._bl_x)
         idx = self._scale_idx
-        bh = bu[n:]
+        bh = self._bu_rows
         if self._one_row is not None:  # the filter's case: its passivity row
             i = self._one_row
             r = G[i]
             nrm = math.sqrt(float(r @ r))
-            _copyto(bh, h)
+            _minimum(h, _DAQP_INF, out=bh)
             if not 1e-3 <= nrm <= 1e3 and nrm > 0.0:  # else well scaled: passed as it is
                 Gs = self._G
                 _copyto(Gs, G)
                 Gs[i] *= 1.0 / nrm
-                bh[i] /= nrm
+                bh[i] = min(bh[i] / nrm, _DAQP_INF)
                 G = Gs
         elif idx is not None:  # some rows
             Gs = self._G
@@ -322,20 +322,20 @@ class DaqpBackend:
                 Gs[idx] = sub / s[:, None]
                 bh[idx] = h[idx] / s
             G = Gs
+            _minimum(bh, _DAQP_INF, out=bh)
         elif self.scale_rows:  # every row
             s = _row_norms(G, self._s)
             _divide(G, s[:, None], out=self._G)
             _divide(h, s, out=bh)
             G = self._G
+            _minimum(bh, _DAQP_INF, out=bh)
         else:
-            _copyto(bh, h)
-        _minimum(bh, _DAQP_INF, out=bh)
+            _minimum(h, _DAQP_INF, out=bh)
         model = self._model
         if self._ready and self.warm_start:
             flag = model.update(H=P, f=q, A=G, bupper=bu, blower=self._blower)
-        elif self._ready:
-            self._sense[:] = self._sense0
-            flag = model.update(H=P, f=q, A=G, bupper=bu, blower=self._blower, sense=self._sense)
+        elif self._ready:  # DAQP copies sense (never writes into it: tested), so _sense0 as is
+            flag = model.update(H=P, f=q, A=G, bupper=bu, blower=self._blower, sense=self._sense0)
         else:
             self._sense[:] = self._sense0
             flag, _ = model.setup(P, q, G, bu, self._blower, self._sense)

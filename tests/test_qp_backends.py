@@ -101,7 +101,9 @@ def test_well_posed_matches_reference(name, well_posed):
 
 @pytest.mark.parametrize("name", FAST)
 def test_badly_scaled_feasible_and_optimal(name, badly_scaled):
-    backend = make_backend(name, N, M, slack_rows=SLACK_ROWS)
+    # ProxQP: fewer iterations than its default 1000 (it gives up on most of these anyway)
+    options = {"max_iter": 200} if name == "proxqp" else None
+    backend = make_backend(name, N, M, options=options, slack_rows=SLACK_ROWS)
     solved = 0
     for (P, q, G, h, lb, ub), x_ref in badly_scaled:
         x, status = backend.solve(P, q, G, h, lb, ub)
@@ -132,6 +134,16 @@ def test_daqp_row_scaling_matters():
         worst[scale] = v
     assert worst[True] <= TOL
     assert worst[False] > TOL
+
+
+def test_daqp_cold_start_template_stays_empty():
+    """The cold start passes the same all-inactive ``sense`` every step: DAQP must not write it."""
+    backend = qb.DaqpBackend(N, M, scale_rows=[M - 1])
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        _, status = backend.solve(*make_problem(rng))
+        assert status == SOLVED
+        assert not backend._sense0.any() and not backend._sense.any()
 
 
 def test_daqp_soft_weight_is_one_over_rho():
