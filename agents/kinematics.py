@@ -1,12 +1,12 @@
 """A small UR10e forward kinematics, enough for the scripted policies.
 
-The scripted Cartesian policies (``goal_p``, ``chase_obstacle``) need the translational Jacobian
-of the tool centre point (TCP). They compute it from the joint positions in the observation with
-the UR10e's published DH table (DESIGN.md section 3), so a policy needs only the observation and
-a few fixed numbers of the robot (its DH table, how the base is mounted, the TCP offset); it never
-reads the simulator. ``UR10eKinematics.from_model`` takes the mounting and the TCP offset from a
-MuJoCo model once, at construction; the tests check the result against the environment's own
-Jacobian and against finite differences.
+The scripted Cartesian policies (``goal_p``, ``chase_obstacle``) need the translational Jacobian of
+the tool centre point (TCP). They compute it from the joint positions in the observation with the
+UR10e's published DH table (DESIGN.md section 3; ``envs.kinematics.dh_transforms``), so a policy
+needs only the observation and a few fixed numbers of the robot (its DH table, how the base is
+mounted, the TCP offset); it never reads the simulator. ``UR10eKinematics.from_model`` takes the
+mounting and the TCP offset from a MuJoCo model once, at construction; the tests check the result
+against the environment's own Jacobian and against finite differences.
 
 Standard DH convention: ``T_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``, ``theta_i = q_i``.
 """
@@ -17,31 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["UR10E_DH", "UR10eKinematics"]
+from envs.kinematics import dh_transforms
 
-#: UR10e DH table: (d [m], a [m], alpha [rad]) per joint, from Universal Robots' published data.
-UR10E_DH: tuple[tuple[float, float, float], ...] = (
-    (0.1807, 0.0, np.pi / 2),
-    (0.0, -0.6127, 0.0),
-    (0.0, -0.57155, 0.0),
-    (0.17415, 0.0, np.pi / 2),
-    (0.11985, 0.0, -np.pi / 2),
-    (0.11655, 0.0, 0.0),
-)
-
-
-def _dh(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
-    """Homogeneous transform ``Rz(theta) Tz(d) Tx(a) Rx(alpha)``, (4, 4)."""
-    ct, st = np.cos(theta), np.sin(theta)
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    return np.array(
-        [
-            [ct, -st * ca, st * sa, a * ct],
-            [st, ct * ca, -ct * sa, a * st],
-            [0.0, sa, ca, d],
-            [0.0, 0.0, 0.0, 1.0],
-        ]
-    )
+__all__ = ["UR10eKinematics"]
 
 
 @dataclass(frozen=True)
@@ -100,8 +78,8 @@ class UR10eKinematics:
         T[:3, :3] = self.base_rot
         T[:3, 3] = self.base_pos
         out = [T]
-        for qi, (d, a, alpha) in zip(q, UR10E_DH, strict=True):
-            T = T @ _dh(qi, d, a, alpha)
+        for Ti in dh_transforms(q):  # the DH table of envs.kinematics
+            T = T @ Ti
             out.append(T)
         return out
 

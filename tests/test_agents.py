@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from agents import ActionRepeat, UR10eKinematics, list_policies, make_policy
-from agents.kinematics import UR10E_DH
 from agents.policies import OBS_SLICES, QD_MAX
 from agents.wrappers import qp_failed
+from envs.kinematics import DH_A, DH_D
 
 RNG = np.random.default_rng(0)
 
@@ -28,8 +28,8 @@ def test_zero_pose_is_stretched_horizontally():
     kin = UR10eKinematics()
     T6 = kin.frames(np.zeros(6))[-1]
     # q = 0: the arm lies along -x of the base at the height d1 - d5 ... (UR's published FK)
-    a2, a3 = UR10E_DH[1][1], UR10E_DH[2][1]
-    d1, d4, d5, d6 = UR10E_DH[0][0], UR10E_DH[3][0], UR10E_DH[4][0], UR10E_DH[5][0]
+    a2, a3 = DH_A[1], DH_A[2]
+    d1, d4, d5, d6 = DH_D[0], DH_D[3], DH_D[4], DH_D[5]
     np.testing.assert_allclose(T6[:3, 3], [a2 + a3, -(d4 + d6), d1 - d5], atol=1e-12)
 
 
