@@ -31,6 +31,8 @@ from typing import Any
 import numpy as np
 
 from agents.kinematics import UR10eKinematics
+from envs.collab_ur10e import OBS_DIM, OBS_SLICES
+from envs.kinematics import QD_MAX
 
 __all__ = [
     "OBS_SLICES",
@@ -44,23 +46,8 @@ __all__ = [
     "make_policy",
 ]
 
-#: Observation layout (docs/ARCHITECTURE.md); the same as ``envs.OBS_SLICES``, kept here so a
-#: policy does not import the simulator. A test checks that the two agree.
-OBS_SLICES: dict[str, slice] = {
-    "q": slice(0, 6),
-    "qd": slice(6, 12),
-    "p": slice(12, 15),
-    "goal_rel": slice(15, 18),
-    "obstacle_rel": slice(18, 21),
-    "obstacle_vel": slice(21, 24),
-    "wrench": slice(24, 30),
-}
-OBS_DIM = 30
-
-#: UR10e joint speed limits [rad/s]: 120 deg/s for pan and lift, 180 deg/s for the other four.
-QD_MAX = np.deg2rad([120.0, 120.0, 180.0, 180.0, 180.0, 180.0])
-
-
+# The observation layout (docs/ARCHITECTURE.md) and the speed limits [rad/s] of the robot, from
+# the environment's package: one copy of the contract.
 class Policy:
     """Base class: ``act(obs (30,)) -> action (6,)``; ``predict`` handles batches like SB3."""
 

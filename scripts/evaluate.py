@@ -26,16 +26,7 @@ from pathlib import Path
 from agents.env_factory import EnvConfig, git_state, make_env
 from agents.evaluation import evaluate, format_table, plot_run, summarize, write_csv
 from agents.policies import list_policies, make_policy
-
-
-def _json_dict(text: str) -> dict:
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise argparse.ArgumentTypeError(f"not valid JSON: {text!r} ({exc})") from exc
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
-    return value
+from scripts._cli import json_dict
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -54,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=1000, help="episode i is reset with seed + i")
     p.add_argument("--scenario", default=None, help="override the scenario")
     p.add_argument("--action-repeat", type=int, default=None, help="override the action repeat")
-    p.add_argument("--filter-config", type=_json_dict, default=None,
+    p.add_argument("--filter-config", type=json_dict, default=None,
                    help="override the filter keyword arguments (JSON)")
     p.add_argument("--max-steps", type=int, default=None, help="cap on policy steps per episode")
     p.add_argument("--stochastic", action="store_true", help="sample actions (default: mode)")

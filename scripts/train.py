@@ -14,22 +14,12 @@ The run directory gets ``model.zip``, ``config.json`` (how to rebuild the env; r
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 
 from agents.env_factory import EnvConfig
 from agents.training import ALGOS, train
-
-
-def _json_dict(text: str) -> dict:
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise argparse.ArgumentTypeError(f"not valid JSON: {text!r} ({exc})") from exc
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
-    return value
+from scripts._cli import json_dict
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,14 +31,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--scenario", default="default")
     p.add_argument("--no-filter", action="store_true", help="train without the safety filter")
-    p.add_argument("--filter-config", type=_json_dict, default={},
+    p.add_argument("--filter-config", type=json_dict, default={},
                    help='filter wrapper keyword arguments as JSON, e.g. \'{"D_min": 0.3}\'')
     p.add_argument("--action-repeat", type=int, default=10,
                    help="500 Hz steps per policy step (10: the policy at 50 Hz)")
-    p.add_argument("--env-kwargs", type=_json_dict, default={},
+    p.add_argument("--env-kwargs", type=json_dict, default={},
                    help="more gym.make keyword arguments as JSON")
     p.add_argument("--n-envs", type=int, default=1, help="parallel envs (SubprocVecEnv if > 1)")
-    p.add_argument("--hyperparams", type=_json_dict, default={},
+    p.add_argument("--hyperparams", type=json_dict, default={},
                    help='SB3 constructor arguments as JSON, e.g. \'{"batch_size": 128}\'')
     p.add_argument("--out", default=None,
                    help="run directory (default runs/<algo>_<filter>_s<seed>)")
