@@ -1,12 +1,15 @@
-"""Demo: the environment under a scripted nominal policy, and what it saw.
+"""Demo: a scripted policy in the UR10e collaboration scene, with and without the safety filter.
 
-    python -m scripts.demo [--scenario default] [--seed 0] [--seconds 10] [--render out.png]
+    python -m scripts.demo [--scenario default] [--seed 5] [--seconds 10] [--policy goal_p]
+                           [--no-compare] [--no-filter] [--render out.png]
 
-The nominal policy is a Cartesian P-controller of the TCP towards the goal, mapped to joints by a
-damped least-squares pseudo-inverse of the TCP's translational Jacobian (written here, on
-purpose without any safety: the filter of ``filters/`` is what keeps it away from the obstacle).
-The script prints a few lines of the run: distance to the goal, obstacle distance and cost, the
-F/T reading and the operator's windows.
+The nominal policy (default ``goal_p``: a Cartesian P-controller of the TCP towards the goal
+through a damped pseudo-inverse, ``agents.policies``) knows nothing of the obstacle, the operator
+or the tank. The same seeded episode runs twice: with ``filters.TankCBFSafetyFilter`` between the
+policy and the robot, then without it. The script prints a line per simulated second (distance
+to the goal and to the obstacle, cost, F/T reading, tank energy, the filter's correction) and a
+comparison of the two runs. The default seed, 5, draws an episode of the default scene in which
+the policy alone cuts through the obstacle's safety zone on its way to the goal.
 """
 
 from __future__ import annotations
@@ -17,84 +20,97 @@ import time
 import gymnasium as gym
 import numpy as np
 
-import envs  # noqa: F401  (registers the id)
+import envs
+from agents.policies import list_policies, make_policy
+from filters import TankCBFSafetyFilter
 
 
-def p_controller(state, qd_max: np.ndarray, gain: float = 2.0, v_max: float = 0.25,
-                 damping: float = 1e-2) -> np.ndarray:
-    """Normalised joint velocity moving the TCP towards the goal at <= v_max [m/s].
-
-    ``v = gain (goal - p)`` clipped to ``v_max``, ``qd = J_p^T (J_p J_p^T + damping^2 I)^-1 v``.
-    """
-    v = gain * (state.goal_pos - state.p)
-    n = np.linalg.norm(v)
-    if n > v_max:
-        v *= v_max / n
-    Jp = state.J[:3]
-    qd = Jp.T @ np.linalg.solve(Jp @ Jp.T + damping**2 * np.eye(3), v)
-    return np.clip(qd / qd_max, -1.0, 1.0).astype(np.float32)
-
-
-def run(scenario: str = "default", seed: int = 0, seconds: float = 10.0, render: str | None = None):
+def run(scenario: str = "default", seed: int = 0, seconds: float = 10.0,
+        render: str | None = None, use_filter: bool = True, policy: str = "goal_p") -> dict:
+    """One episode; prints its course and returns the last ``info`` plus a ``summary`` dict."""
     env = gym.make("CollabUR10e-v0", scenario=scenario,
                    max_episode_steps=int(round(seconds / 0.002)),
                    render_mode="rgb_array" if render else None)
+    if use_filter:
+        env = TankCBFSafetyFilter(env)
+    pol = make_policy(policy, env=env, seed=seed)
     obs, info = env.reset(seed=seed)
     u = env.unwrapped
     sc = u.scenario
-    print(f"scenario {sc.name!r} (seed {seed}): start TCP {np.round(u.robot_state().p, 3)}, "
-          f"goal {np.round(sc.goal, 3)} ({info['distance_to_goal']:.3f} m away), "
-          f"obstacle {type(sc.obstacle).__name__}, {len(sc.human.windows)} operator window(s): "
-          + ", ".join(f"[{w.t_start:.1f}, {w.t_end:.1f}) s {type(w.path).__name__}"
-                      for w in sc.human.windows))
-    n = 0
-    ret = cost = 0.0
-    min_d, max_f, t_success = np.inf, 0.0, None
-    human_steps = 0
+    print(f"scenario {sc.name!r} (seed {seed}), policy {policy!r}, "
+          f"{'WITH the filter' if use_filter else 'WITHOUT a filter'}: start TCP "
+          f"{np.round(u.robot_state().p, 3)}, goal {np.round(sc.goal, 3)} "
+          f"({info['distance_to_goal']:.3f} m away), obstacle {type(sc.obstacle).__name__}, "
+          f"{len(sc.human.windows)} operator window(s)"
+          + "".join(f", [{w.t_start:.1f}, {w.t_end:.1f}) s {type(w.path).__name__}"
+                    for w in sc.human.windows))
+    n, ret, cost, human_steps = 0, 0.0, 0.0, 0
+    min_d, max_f, min_tank, t_success = np.inf, 0.0, np.inf, None
     t0 = time.perf_counter()
     while True:
-        a = p_controller(u.robot_state(), u.qd_max)
-        obs, r, term, trunc, info = env.step(a)
+        a, _ = pol.predict(obs)
+        obs, r, term, trunc, info = env.step(a.astype(np.float32))
         n += 1
         ret += r
         cost += info["cost"]
         min_d = min(min_d, info["obstacle_distance"])
-        max_f = max(max_f, float(np.linalg.norm(np.nan_to_num(info["ee_force"][:3]))))
+        f = float(np.linalg.norm(info["ee_force"][:3]))
+        max_f = max(max_f, f)
+        min_tank = min(min_tank, info.get("tank_energy", np.inf))
         human_steps += info["human_active"]
         if info["is_success"] and t_success is None:
             t_success = n * u.dt
         if n % 500 == 0 or term or trunc:
-            print(f"t = {n * u.dt:5.2f} s  goal {info['distance_to_goal']:.3f} m  obstacle "
-                  f"{info['obstacle_distance']:.3f} m  cost {info['cost']:.0f}  |F| "
-                  f"{np.linalg.norm(np.nan_to_num(info['ee_force'][:3])):6.1f} N  operator "
-                  f"{'on ' if info['human_active'] else 'off'}")
+            extra = (f"  tank {info['tank_energy']:.3f} J  correction "
+                     f"{info['correction_norm']:.2f} rad/s" if use_filter else "")
+            print(f"  t = {n * u.dt:6.3f} s  goal {info['distance_to_goal']:.3f} m  obstacle "
+                  f"{info['obstacle_distance']:.3f} m  cost {info['cost']:.0f}  |F| {f:6.1f} N  "
+                  f"operator {'on ' if info['human_active'] else 'off'}{extra}")
         if term or trunc:
             break
     wall = time.perf_counter() - t0
     end = ("goal reached" if info["is_success"] and term else info.get("termination_reason")
            or "time limit")
-    print(f"end: {end} after {n} steps ({n * u.dt:.2f} s); return {ret:.1f}; success at "
+    summary = {"filter": use_filter, "end": end, "steps": n, "return": ret, "cost_steps": cost,
+               "min_obstacle_distance": min_d, "max_force": max_f, "min_tank": min_tank,
+               "t_success": t_success, "steps_per_s": n / wall}
+    print(f"  end: {end} after {n} steps ({n * u.dt:.2f} s); return {ret:.1f}; goal reached at "
           f"{'-' if t_success is None else f'{t_success:.2f} s'}; min obstacle distance "
           f"{min_d:.3f} m (D_min {sc.safety_distance} m); cost steps {cost:.0f}; max |F| "
-          f"{max_f:.1f} N; operator active {human_steps * u.dt:.2f} s; "
-          f"{n / wall:.0f} steps/s with the controller")
+          f"{max_f:.1f} N; operator active {human_steps * u.dt:.2f} s"
+          + (f"; min tank {min_tank:.3f} J" if use_filter else "")
+          + f"; {n / wall:.0f} steps/s")
     if render:
         import matplotlib.pyplot as plt
 
         plt.imsave(render, env.render())
-        print(f"last frame written to {render}")
+        print(f"  last frame written to {render}")
     env.close()
+    info["summary"] = summary
     return info
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--scenario", default="default", choices=sorted(envs.SCENARIOS))
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--policy", default="goal_p", choices=list_policies())
+    ap.add_argument("--no-filter", action="store_true", help="only the run without the filter")
+    ap.add_argument("--no-compare", action="store_true", help="only the run with the filter")
     ap.add_argument("--render", default=None, help="write the last frame to this PNG")
     args = ap.parse_args(argv)
-    run(args.scenario, args.seed, args.seconds, args.render)
+    modes = [False] if args.no_filter else [True] if args.no_compare else [True, False]
+    rows = [run(args.scenario, args.seed, args.seconds, args.render, m, args.policy)["summary"]
+            for m in modes]
+    if len(rows) > 1:
+        print(f"\n{'':16s}{'end':>14s}{'cost steps':>12s}{'min dist [m]':>14s}"
+              f"{'min tank [J]':>14s}{'steps/s':>10s}")
+        for s in rows:
+            print(f"{'with filter' if s['filter'] else 'without filter':16s}{s['end']:>14s}"
+                  f"{s['cost_steps']:12.0f}{s['min_obstacle_distance']:14.3f}"
+                  f"{s['min_tank'] if s['filter'] else float('nan'):14.3f}"
+                  f"{s['steps_per_s']:10.0f}")
 
 
 if __name__ == "__main__":
