@@ -11,12 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from envs.kinematics import dh_transforms
 from filters import RobotState
 
-# UR10e DH (DESIGN.md section 3)
-D = np.array([0.1807, 0.0, 0.0, 0.17415, 0.11985, 0.11655])
-A = np.array([0.0, -0.6127, -0.57155, 0.0, 0.0, 0.0])
-ALPHA = np.array([np.pi / 2, 0.0, 0.0, np.pi / 2, -np.pi / 2, 0.0])
 LINK_RADIUS = 0.06
 DT = 0.002
 
@@ -25,13 +22,7 @@ def frames(q: np.ndarray) -> list[np.ndarray]:
     """Homogeneous transforms T_0 .. T_6 of the DH frames (T_0 = identity: base)."""
     T = np.eye(4)
     out = [T.copy()]
-    for i in range(6):
-        ct, st = np.cos(q[i]), np.sin(q[i])
-        ca, sa = np.cos(ALPHA[i]), np.sin(ALPHA[i])
-        Ti = np.array([[ct, -st * ca, st * sa, A[i] * ct],
-                       [st, ct * ca, -ct * sa, A[i] * st],
-                       [0.0, sa, ca, D[i]],
-                       [0.0, 0.0, 0.0, 1.0]])
+    for Ti in dh_transforms(q):  # UR10e DH (DESIGN.md section 3)
         T = T @ Ti
         out.append(T.copy())
     return out
