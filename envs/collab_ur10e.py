@@ -138,8 +138,10 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
 
     ## Description
     A UR10e (our MJCF from Universal Robots' DH table, ``envs/assets/ur10e.xml``) on a table, its
-    joints driven by stiff velocity servos with the real torque limits and gravity compensation,
-    as the real controller does. The task: bring the tool centre point (TCP, site ``tcp``, 0.10 m
+    joints driven by stiff PI velocity servos (a velocity actuator plus an integral one, with
+    anti-wind-up) with the real torque limits and gravity compensation, as the real controller
+    does: the commanded velocity is the one that happens, and a zero command holds the pose
+    against the operator's pull. The task: bring the tool centre point (TCP, site ``tcp``, 0.10 m
     beyond the flange) to a goal, while a spherical obstacle moves through the workspace and a
     simulated operator, during scheduled windows, grabs the tool with a saturated spring-damper
     ``F_h = K_h (x_hand - p) - D_h p_dot`` (``||F_h|| <= 150 N``) and pulls it along an intent path.
@@ -303,8 +305,14 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self.qd_max = QD_MAX.copy()  # [rad/s]
         self.joint_names = JOINT_NAMES
         self._qadr = np.array([m.jnt_qposadr[m.joint(n).id] for n in JOINT_NAMES])
-        if not np.array_equal(self._qadr, np.arange(6)) or m.nv != 6 or m.nu != 6:
-            raise ValueError("the model must have exactly the six UR10e hinge joints and actuators")
+        if (not np.array_equal(self._qadr, np.arange(6)) or m.nv != 6 or m.nu != 12
+                or m.na != 6 or not np.array_equal(m.actuator_trnid[:, 0], np.tile(np.arange(6), 2))
+                or not (m.actuator_dyntype[6:] == mujoco.mjtDyn.mjDYN_INTEGRATOR).all()):
+            raise ValueError("the model must have exactly the six UR10e hinge joints, six velocity "
+                             "actuators and then six integral (intvelocity) actuators, in joint "
+                             "order")
+        # anti-wind-up of the integral servos: setpoint within q +- tau_max / kp
+        self._act_margin = m.actuator_forcerange[6:, 1] / m.actuator_gainprm[6:, 0]  # [rad]
         self.q_min = m.jnt_range[:6, 0].copy()  # [rad]
         self.q_max = m.jnt_range[:6, 1].copy()  # [rad]
         self._tcp = m.site("tcp").id
@@ -394,6 +402,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         d.qpos[:] = sc.q0
         d.qvel[:] = 0.0
         d.ctrl[:] = 0.0
+        d.act[:] = sc.q0  # the integral servos' setpoints: the start pose
         self._goal[:] = sc.goal
         d.mocap_pos[self._mocap["goal"]] = sc.goal
         mujoco.mj_kinematics(m, d)
@@ -417,9 +426,11 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             self._n_clipped += 1
         m, d = self.model, self.data
         np.multiply(a, self.qd_max, out=self._v_ctrl)
+        self._v_ctrl_i[:] = self._v_ctrl  # the integral servos get the same velocity command
         t_expected = d.time + self.dt
         for _ in range(self.frame_skip):
             mujoco.mj_step2(m, d)  # forces at t: actuation, constraints, F/T; integrate to t + dt
+            self._clamp_setpoints()
             self._read_wrench()
             self._scene_at(float(d.time))  # obstacle, hand, operator force at t + dt (mj_step1)
         # MuJoCo resets the data (time included) when it detects a divergence
@@ -600,7 +611,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
     def _bind_views(self) -> None:
         """Views into MjData (fixed buffers) and constants of the F/T conversion, once."""
         m, d = self.model, self.data
-        self._v_qpos, self._v_qvel, self._v_ctrl = d.qpos, d.qvel, d.ctrl
+        self._v_qpos, self._v_qvel, self._v_act = d.qpos, d.qvel, d.act
+        self._v_ctrl, self._v_ctrl_i = d.ctrl[:6], d.ctrl[6:]
         self._v_tcp = d.site_xpos[self._tcp]
         self._v_ft_R = d.site_xmat[self._ft_site].reshape(3, 3)
         if self._t_adr != self._f_adr + 3:
@@ -628,6 +640,17 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         if np.any(m.opt.gravity[:2] != 0):
             raise ValueError("gravity must point along the world z axis")
         self._ft_G = self._tool_mass * m.opt.gravity[2] * np.vstack([np.eye(3), skew(c_l)])
+
+    def _clamp_setpoints(self) -> None:
+        """Anti-wind-up: each integral servo's setpoint within ``q +- tau_max / kp`` of its joint
+        (a joint held back, by the table or a torque limit, does not lurch when released)."""
+        q, x, e = self._v_qpos.tolist(), self._v_act.tolist(), self._act_margin.tolist()
+        for i in range(6):
+            lo, hi = q[i] - e[i], q[i] + e[i]
+            if x[i] < lo:
+                self._v_act[i] = lo
+            elif x[i] > hi:
+                self._v_act[i] = hi
 
     def _divergence_reason(self) -> str:
         w = self.data.warning

@@ -267,7 +267,7 @@ def test_bad_actions_raise_and_leave_the_state_untouched(action, match):
     if match is None:
         _, _, _, _, info = u.step(action)
         assert info["action_clipped"] and info["n_action_clipped"] == 1
-        assert np.allclose(u.data.ctrl, u.qd_max)
+        assert np.allclose(u.data.ctrl, np.tile(u.qd_max, 2))  # velocity + integral servos
         return
     with pytest.raises(ValueError, match=match):
         u.step(action)

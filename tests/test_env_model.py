@@ -103,6 +103,46 @@ def test_velocity_servo_tracks_the_command():
     assert np.allclose(u.data.qvel, a * u.qd_max, rtol=0.01, atol=1e-3)
 
 
+def test_zero_command_holds_the_pose_against_an_operator_pull():
+    # What the filter relies on: a commanded 0 is what happens. A pure velocity servo (kv) drifts
+    # at F / kv under a steady pull (about 0.4 rad/s on the wrists at 47 N); the integral term
+    # holds the pose, the joints yielding F / kp (sub-millimetre at the TCP).
+    env, u = _held_env()
+    d = u.data
+    tcp, tool = u.model.site("tcp").id, u.model.body("tool").id
+    p0 = d.site_xpos[tcp].copy()
+    F = np.array([30.0, -30.0, 20.0])  # 47 N at the TCP
+    for _ in range(1000):  # 2 s
+        d.xfrc_applied[tool, :3] = F
+        d.xfrc_applied[tool, 3:] = np.cross(d.site_xpos[tcp] - d.xipos[tool], F)
+        env.step(np.zeros(6, dtype=np.float32))
+    assert np.linalg.norm(d.site_xpos[tcp] - p0) < 2e-3  # [m]
+    assert np.abs(d.qvel).max() < 1e-6  # at rest: no drift
+
+
+def test_integral_servo_does_not_wind_up():
+    # a joint held back while commanded to move: the setpoint stays within tau_max / kp of it,
+    # so on release the joint does not lurch to where the setpoint would have run away to
+    env, u = _held_env()
+    d = u.data
+    margin = u.model.actuator_forcerange[6:, 1] / u.model.actuator_gainprm[6:, 0]
+    assert np.allclose(margin, kin.TAU_MAX / u.model.actuator_gainprm[6:, 0])
+    a = np.zeros(6, dtype=np.float32)
+    a[3] = 1.0  # wrist 1 at full speed, against a torque beyond its limit
+    q_held = d.qpos[3]
+    for _ in range(500):
+        d.qfrc_applied[3] = -2.0 * kin.TAU_MAX[3]
+        env.step(a)
+        assert abs(d.act[3] - d.qpos[3]) <= margin[3] + 1e-12
+    assert d.qpos[3] < q_held + 0.05  # held back (it would have moved 3.1 rad)
+    d.qfrc_applied[:] = 0.0
+    q_release = d.qpos[3]
+    for _ in range(500):
+        env.step(np.zeros(6, dtype=np.float32))
+    assert abs(d.qpos[3] - q_release) <= 1.5 * margin[3]  # settles near where it was released
+    assert np.allclose(d.act, d.qpos, atol=1e-3)
+
+
 def test_ft_reads_a_known_force_and_torque_in_the_world_frame():
     env, u = _held_env()
     d = u.data

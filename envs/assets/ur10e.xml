@@ -10,11 +10,18 @@
   Masses (kg): 7.369, 13.051, 3.989, 2.1, 1.98, 0.615; a 0.25 kg tool behind the F/T sensor.
   Geometry: capsules and cylinders sized like the real links, in UR's colours. The capsules named
   *_capsule are the ones the obstacle distance is computed on (envs/collab_ur10e.py).
-  Low-level control: velocity servos (kv) with the real torque limits (forcerange), gravity
-  compensation on every moving body, implicitfast integration (stable stiff servos), and rotor
-  inertia (armature). MuJoCo's implicit integration ignores the force clamp, so a saturated servo
-  is integrated explicitly: kv dt / M_ii stays below 0.75 for the smallest joint inertia M_ii
-  (tracking time constant M_ii / kv = 3-17 ms), which keeps saturated servos stable too.
+  Low-level control: a stiff PI velocity servo per joint, as a real arm's joint controller:
+  a velocity actuator (kv (u - q_dot)) plus an integral actuator (kp (x - q), x_dot = u, MuJoCo's
+  intvelocity), both driven by the same command u. The integral term is what makes the commanded
+  velocity the one that happens: a zero command holds the pose against an operator's pull (the
+  joint yields F / kp, a few mrad, instead of drifting at F / kv), and a moving command leaves no
+  steady lag. The env clamps x to q +- tau_max / kp after each step (anti-wind-up: a blocked joint
+  cannot store more than one torque limit's worth of setpoint). The torque limits are on the
+  joints (actuatorfrcrange, the sum of both actuators) and on each actuator (forcerange). Gravity
+  compensation on every moving body, implicitfast integration, rotor inertia (armature).
+  MuJoCo's implicit integration ignores the force clamp, so a saturated servo is integrated
+  explicitly: kv dt / M_ii stays below 0.75 for the smallest joint inertia M_ii (tracking time
+  constant M_ii / kv = 3-17 ms), which keeps saturated servos stable too; kp dt^2 / M_ii < 0.05.
   Collisions: robot links (from the upper arm on) against the table only; obstacle, hand and
   goal are markers without collision (the obstacle distance is computed geometrically).
 -->
@@ -71,7 +78,7 @@
 
     <body name="shoulder_link" childclass="ur10e" gravcomp="1">
       <inertial pos="0 0 0.13" mass="7.369" diaginertia="0.0356 0.0356 0.0207"/>
-      <joint name="shoulder_pan_joint" armature="2.0"/>
+      <joint name="shoulder_pan_joint" armature="2.0" actuatorfrcrange="-330 330"/>
       <geom name="shoulder_geom" class="nocoll" type="cylinder" size="0.075 0.06" pos="0 0 0.12"
             rgba="0.49 0.678 0.8 1"/>
       <geom name="shoulder_cap" class="nocoll" type="cylinder" size="0.077 0.01" pos="0 0 0.095"
@@ -80,7 +87,7 @@
       <body name="upper_arm_link" pos="0 0 0.1807" quat="0.7071067811865476 0.7071067811865476 0 0"
             gravcomp="1">
         <inertial pos="-0.3064 0 0.176" mass="13.051" diaginertia="0.045 0.42 0.42"/>
-        <joint name="shoulder_lift_joint" armature="2.0"/>
+        <joint name="shoulder_lift_joint" armature="2.0" actuatorfrcrange="-330 330"/>
         <geom name="shoulder_lift_housing" class="blue" type="cylinder" fromto="0 0 -0.07 0 0 0.235"
               size="0.077"/>
         <geom name="upper_arm_capsule" class="grey" type="capsule"
@@ -90,27 +97,28 @@
 
         <body name="forearm_link" pos="-0.6127 0 0" gravcomp="1">
           <inertial pos="-0.2858 0 0.04" mass="3.989" diaginertia="0.01 0.11 0.11"/>
-          <joint name="elbow_joint" range="-3.141592653589793 3.141592653589793" armature="1.0"/>
+          <joint name="elbow_joint" range="-3.141592653589793 3.141592653589793" armature="1.0"
+                 actuatorfrcrange="-150 150"/>
           <geom name="forearm_capsule" class="grey" type="capsule"
                 fromto="-0.05 0 0.04 -0.53 0 0.04" size="0.05"/>
 
           <body name="wrist_1_link" pos="-0.57155 0 0" gravcomp="1">
             <inertial pos="0 0 0.12" mass="2.1" diaginertia="0.0046 0.0046 0.0022"/>
-            <joint name="wrist_1_joint"/>
+            <joint name="wrist_1_joint" actuatorfrcrange="-56 56"/>
             <geom name="wrist_1_capsule" class="blue" type="capsule" fromto="0 0 -0.0 0 0 0.17415"
                   size="0.047"/>
 
             <body name="wrist_2_link" pos="0 0 0.17415"
                   quat="0.7071067811865476 0.7071067811865476 0 0" gravcomp="1">
               <inertial pos="0 0 0.06" mass="1.98" diaginertia="0.0044 0.0044 0.0021"/>
-              <joint name="wrist_2_joint"/>
+              <joint name="wrist_2_joint" actuatorfrcrange="-56 56"/>
               <geom name="wrist_2_capsule" class="blue" type="capsule" fromto="0 0 -0.045 0 0 0.11985"
                     size="0.047"/>
 
               <body name="wrist_3_link" pos="0 0 0.11985"
                     quat="0.7071067811865476 -0.7071067811865476 0 0" gravcomp="1">
                 <inertial pos="0 0 0.09" mass="0.615" diaginertia="0.0006 0.0006 0.0005"/>
-                <joint name="wrist_3_joint"/>
+                <joint name="wrist_3_joint" actuatorfrcrange="-56 56"/>
                 <geom name="wrist_3_capsule" class="blue" type="capsule" fromto="0 0 -0.045 0 0 0.095"
                       size="0.047"/>
                 <geom name="flange_disc" class="black" type="cylinder" fromto="0 0 0.095 0 0 0.11655"
@@ -160,6 +168,18 @@
               ctrlrange="-3.141592653589793 3.141592653589793"/>
     <velocity name="wrist_3" joint="wrist_3_joint" kv="150" forcerange="-56 56"
               ctrlrange="-3.141592653589793 3.141592653589793"/>
+    <intvelocity name="shoulder_pan_integral" joint="shoulder_pan_joint" kp="30000" forcerange="-330 330"
+                 ctrlrange="-2.0943951023931953 2.0943951023931953" actrange="-6.283185307179586 6.283185307179586"/>
+    <intvelocity name="shoulder_lift_integral" joint="shoulder_lift_joint" kp="60000" forcerange="-330 330"
+                 ctrlrange="-2.0943951023931953 2.0943951023931953" actrange="-6.283185307179586 6.283185307179586"/>
+    <intvelocity name="elbow_integral" joint="elbow_joint" kp="80000" forcerange="-150 150"
+                 ctrlrange="-3.141592653589793 3.141592653589793" actrange="-3.141592653589793 3.141592653589793"/>
+    <intvelocity name="wrist_1_integral" joint="wrist_1_joint" kp="10000" forcerange="-56 56"
+                 ctrlrange="-3.141592653589793 3.141592653589793" actrange="-6.283185307179586 6.283185307179586"/>
+    <intvelocity name="wrist_2_integral" joint="wrist_2_joint" kp="10000" forcerange="-56 56"
+                 ctrlrange="-3.141592653589793 3.141592653589793" actrange="-6.283185307179586 6.283185307179586"/>
+    <intvelocity name="wrist_3_integral" joint="wrist_3_joint" kp="10000" forcerange="-56 56"
+                 ctrlrange="-3.141592653589793 3.141592653589793" actrange="-6.283185307179586 6.283185307179586"/>
   </actuator>
 
   <sensor>
