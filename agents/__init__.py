@@ -10,7 +10,14 @@ The SB3-dependent names (``SafetyLoggingCallback``, ``train``, ``load_model``) a
 so the policies work without the ``train`` extra installed.
 """
 
-from agents.env_factory import ENV_ID, EnvConfig, load_run_config, make_env, save_run_config
+from agents.env_factory import (
+    ENV_ID,
+    RL_FILTER_CONFIG,
+    EnvConfig,
+    load_run_config,
+    make_env,
+    save_run_config,
+)
 from agents.evaluation import evaluate, format_table, plot_run, run_episode, summarize, write_csv
 from agents.kinematics import UR10eKinematics
 from agents.policies import (
@@ -27,6 +34,7 @@ from agents.wrappers import ActionRepeat
 
 __all__ = [
     "ENV_ID",
+    "RL_FILTER_CONFIG",
     "OBS_SLICES",
     "ActionRepeat",
     "ChaseObstaclePolicy",

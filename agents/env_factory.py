@@ -13,6 +13,7 @@ same environment: ``make_env(EnvConfig.from_dict(json.load(...)["env"]))``.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 from dataclasses import dataclass, field
@@ -23,9 +24,29 @@ import gymnasium as gym
 
 from agents.wrappers import ActionRepeat
 
-__all__ = ["ENV_ID", "EnvConfig", "git_state", "load_run_config", "make_env", "save_run_config"]
+__all__ = ["ENV_ID", "RL_FILTER_CONFIG", "EnvConfig", "git_state", "load_run_config", "make_env",
+           "save_run_config"]
 
 ENV_ID = "CollabUR10e-v0"
+
+#: The filter's settings for RL on the ``default`` scene (``EnvConfig``'s default), measured on
+#: the scripted adversary ``chase_obstacle`` (RESULTS.md); everything else at the paper's values:
+#:
+#: * ``D_margin = 0.05``: the barrier keeps 0.30 m, the violation is still counted at D_min =
+#:   0.25 m. The filter's model is ``q_dot = u``; the real servos fall behind a command the
+#:   torque limits cannot follow (a command that reverses, a link pressed on the table) by up to
+#:   about 1 rad/s for a few steps, which without a margin ended closer than D_min.
+#: * ``q_max[1] = 0`` (shoulder lift): the upper arm stays at or above the horizontal, so the
+#:   elbow cannot rest on the table, where the contact blocked the escape the obstacle's CBF
+#:   commanded. The start poses (-1.8 +- 0.05 rad) are inside.
+#: * ``K_rep = 0``: no repulsive potential, so a safe command with nobody touching the tool passes
+#:   unchanged (the filter intervenes only when it must; the CBF does the avoiding).
+RL_FILTER_CONFIG: dict[str, Any] = {
+    "D_margin": 0.05,
+    "K_rep": 0.0,
+    "q_max": [6.283185307179586, 0.0, 3.141592653589793, 6.283185307179586, 6.283185307179586,
+              6.283185307179586],
+}
 
 
 @dataclass
@@ -35,7 +56,10 @@ class EnvConfig:
     Args:
         scenario: the env's ``scenario=`` keyword (``"default"``, ``"paper_obstacle"``, ...).
         use_filter: wrap the env in ``filters.TankCBFSafetyFilter``.
-        filter_config: keyword arguments of the filter wrapper (JSON-serialisable).
+        filter_config: the filter's settings (JSON-serialisable): the wrapper's keywords
+            (``include_tank_in_obs``, ``timing``) and any field of ``filters.FilterConfig``
+            (e.g. ``D_min``, ``q_max``); ``dt`` and ``qd_max`` default to the environment's.
+            Default: :data:`RL_FILTER_CONFIG`; ``{}`` is the filter at its own defaults.
         action_repeat: inner 500 Hz steps per policy step (10: the policy at 50 Hz).
         env_kwargs: more keyword arguments of ``gym.make`` (e.g. ``max_episode_steps``).
         intervention_tol: correction norm above which a step counts as an intervention [rad/s].
@@ -43,7 +67,7 @@ class EnvConfig:
 
     scenario: str = "default"
     use_filter: bool = True
-    filter_config: dict[str, Any] = field(default_factory=dict)
+    filter_config: dict[str, Any] = field(default_factory=lambda: copy.deepcopy(RL_FILTER_CONFIG))
     action_repeat: int = 10
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     intervention_tol: float = 1e-3
@@ -90,7 +114,7 @@ def make_env(config: EnvConfig | None = None, seed: int | None = None, monitor: 
     if config.use_filter:
         from filters import TankCBFSafetyFilter
 
-        env = TankCBFSafetyFilter(env, **config.filter_config)
+        env = TankCBFSafetyFilter(env, **_filter_kwargs(env, config.filter_config))
     env = ActionRepeat(env, repeat=config.action_repeat,
                        intervention_tol=config.intervention_tol)
     if monitor:
@@ -101,6 +125,23 @@ def make_env(config: EnvConfig | None = None, seed: int | None = None, monitor: 
         env.reset(seed=seed)
         env.action_space.seed(seed)
     return env
+
+
+_WRAPPER_KEYS = frozenset(("include_tank_in_obs", "timing"))
+
+
+def _filter_kwargs(env: gym.Env, filter_config: dict[str, Any]) -> dict[str, Any]:
+    """The wrapper's keywords from ``EnvConfig.filter_config``: its own keys as they are, the
+    rest as the fields of a ``FilterConfig`` for this environment's dt and speed limits."""
+    from filters import FilterConfig
+
+    kwargs = {k: v for k, v in filter_config.items() if k in _WRAPPER_KEYS}
+    fields = {k: v for k, v in filter_config.items() if k not in _WRAPPER_KEYS}
+    if fields:
+        base = env.unwrapped
+        fields = {"dt": float(base.dt), "qd_max": tuple(float(v) for v in base.qd_max), **fields}
+        kwargs["config"] = FilterConfig(**fields)
+    return kwargs
 
 
 def save_run_config(path: str | Path, config: dict[str, Any]) -> Path:

@@ -48,7 +48,10 @@ class FilterConfig:
 
     CBFs (``alpha(h) = alpha_* h``; rows ``dh/dt + dh/dq q_dot + alpha(h) >= -delta``)
         ``xi_s`` obstacle gain [1/m^2 scale], ``D_min`` [m] safety distance from the obstacle
-        centre to each robot point's surface; ``xi_l`` joint-limit gain; ``xi_p`` goal gain;
+        centre to each robot point's surface (a violation below it); ``D_margin`` [m] (default 0):
+        the barrier keeps ``D_min + D_margin``, a margin for what the filter's model leaves out (the
+        servos' tracking error under torque saturation or contact), violations still counted at
+        ``D_min``; ``xi_l`` joint-limit gain; ``xi_p`` goal gain;
         ``goal_task``: add the goal position row (off by default: with a policy supplying the
         nominal command the filter must not do the policy's job; the paper's experiments turn it
         on).
@@ -103,6 +106,7 @@ class FilterConfig:
     # --- CBFs
     xi_s: float = 10.0
     D_min: float = 0.25
+    D_margin: float = 0.0
     xi_l: float = 1.0
     xi_p: float = 5.0
     alpha_obstacle: float = 1.0
@@ -171,7 +175,7 @@ class FilterConfig:
         for name in ("dt", "xi_s", "xi_l", "xi_p", "alpha_obstacle", "alpha_joint_limits",
                      "alpha_goal", "D_star", "eps", "residual_tol", "W_max"):
             positive(name)
-        for name in ("D_min", "K_rep", "kappa", "dls_threshold", "dls_damping",
+        for name in ("D_min", "D_margin", "K_rep", "kappa", "dls_threshold", "dls_damping",
                      "intervention_tol"):
             nonneg(name)
         for name in ("T0", "T_max"):
@@ -185,8 +189,9 @@ class FilterConfig:
                        f"must be >= eps = {self.eps} (the tank starts above its floor)")
         if self.T_max < self.T0:
             raise _err("T_max", self.T_max, f"must be >= T0 = {self.T0}")
-        if self.D_star <= self.D_min:
-            raise _err("D_star", self.D_star, f"must be > D_min = {self.D_min} (paper: D* > D_min)")
+        if self.D_star <= self.D_min + self.D_margin:
+            raise _err("D_star", self.D_star, f"must be > D_min + D_margin = "
+                       f"{self.D_min + self.D_margin} (paper: D* > D_min)")
         for name in ("slack_weight_obstacle", "slack_weight_joint_limits", "slack_weight_goal"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or math.isnan(v) or not v > 0:

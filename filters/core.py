@@ -165,7 +165,8 @@ class SafetyFilter:
                                              cfg.gain_schedule, cfg.dls_threshold,
                                              cfg.dls_damping)
         self.barriers = {
-            "obstacle": ObstacleBarrier(cfg.xi_s, cfg.D_min, cfg.alpha_obstacle),
+            # the barrier keeps D_min + D_margin; violations are counted at D_min (_summary)
+            "obstacle": ObstacleBarrier(cfg.xi_s, cfg.D_min + cfg.D_margin, cfg.alpha_obstacle),
             "joint_limits": JointLimitBarrier(cfg.q_min, cfg.q_max, cfg.xi_l,
                                               cfg.alpha_joint_limits),
             "goal": GoalBarrier(cfg.xi_p, cfg.alpha_goal),
@@ -496,7 +497,7 @@ def _summary(cfg, r, obstacle_radius, h_obs, h_jl, h_goal, T, sq):
     centre, or None (then recovered from ``h_obs``)."""
     if sq is None:
         # ||c_i - p_obs||^2 recovered from h_i, so the distance costs no second pass
-        sq = h_obs / cfg.xi_s + (cfg.D_min + r) ** 2
+        sq = h_obs / cfg.xi_s + (cfg.D_min + cfg.D_margin + r) ** 2
         np.maximum(sq, 0.0, out=sq)
     sql, rl, hjl, hob = sq.tolist(), r.tolist(), h_jl.tolist(), h_obs.tolist()
     if math.isfinite(sum(sql) + sum(rl) + sum(hjl) + sum(hob)):  # Python's min: no NaN

@@ -46,7 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default=None, help="override the scenario")
     p.add_argument("--action-repeat", type=int, default=None, help="override the action repeat")
     p.add_argument("--filter-config", type=json_dict, default=None,
-                   help="override the filter keyword arguments (JSON)")
+                   help="the filter's settings as JSON, merged over the run's (a model's "
+                        "config.json, else agents.RL_FILTER_CONFIG)")
     p.add_argument("--max-steps", type=int, default=None, help="cap on policy steps per episode")
     p.add_argument("--stochastic", action="store_true", help="sample actions (default: mode)")
     p.add_argument("--out", default=None, help="output directory (default runs/eval/<name>)")
@@ -86,7 +87,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.action_repeat is not None:
         overrides["action_repeat"] = args.action_repeat
     if args.filter_config is not None:
-        overrides["filter_config"] = args.filter_config
+        overrides["filter_config"] = {**base.filter_config, **args.filter_config}
     base = base.replace(**overrides)
     out = Path(args.out or f"runs/eval/{name}")
     out.mkdir(parents=True, exist_ok=True)

@@ -17,7 +17,7 @@ import argparse
 import shlex
 import sys
 
-from agents.env_factory import EnvConfig
+from agents.env_factory import RL_FILTER_CONFIG, EnvConfig
 from agents.training import ALGOS, train
 from scripts._cli import json_dict
 
@@ -32,7 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="default")
     p.add_argument("--no-filter", action="store_true", help="train without the safety filter")
     p.add_argument("--filter-config", type=json_dict, default={},
-                   help='filter wrapper keyword arguments as JSON, e.g. \'{"D_min": 0.3}\'')
+                   help="the filter's settings as JSON, merged over agents.RL_FILTER_CONFIG: "
+                        'FilterConfig fields or wrapper keywords, e.g. \'{"D_min": 0.3}\'')
     p.add_argument("--action-repeat", type=int, default=10,
                    help="500 Hz steps per policy step (10: the policy at 50 Hz)")
     p.add_argument("--env-kwargs", type=json_dict, default={},
@@ -54,7 +55,7 @@ def main(argv: list[str] | None = None) -> dict:
     env_config = EnvConfig(
         scenario=args.scenario,
         use_filter=not args.no_filter,
-        filter_config=args.filter_config,
+        filter_config={**RL_FILTER_CONFIG, **args.filter_config},
         action_repeat=args.action_repeat,
         env_kwargs=args.env_kwargs,
     )

@@ -6,10 +6,19 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents import ActionRepeat, UR10eKinematics, list_policies, make_policy
+from agents import (
+    RL_FILTER_CONFIG,
+    ActionRepeat,
+    EnvConfig,
+    UR10eKinematics,
+    list_policies,
+    make_env,
+    make_policy,
+)
 from agents.policies import OBS_SLICES, QD_MAX
 from agents.wrappers import qp_failed
 from envs.kinematics import DH_A, DH_D
+from filters import FilterConfigError
 
 RNG = np.random.default_rng(0)
 
@@ -243,3 +252,19 @@ def test_goal_p_reaches_the_goal_without_the_filter():
     records, _ = evaluate(make_policy("goal_p", env=env), env, 3, seed=100)
     env.close()
     assert summarize(records)["success_rate"] == 1.0
+
+
+def test_env_config_builds_the_filter_from_its_fields():
+    # EnvConfig.filter_config: FilterConfig fields (JSON values) and wrapper keywords together;
+    # the default is the RL preset, {} the filter at its own defaults
+    env = make_env(EnvConfig(filter_config={"D_min": 0.2, "timing": True}), monitor=False)
+    wrapper = env.env  # under the ActionRepeat
+    cfg = wrapper.filter.config
+    assert cfg.D_min == 0.2 and wrapper.timing
+    assert cfg.dt == env.unwrapped.dt and cfg.qd_max == tuple(env.unwrapped.qd_max)
+    preset = make_env(EnvConfig(), monitor=False).env.filter.config
+    assert preset.D_margin == RL_FILTER_CONFIG["D_margin"] and preset.q_max[1] == 0.0
+    assert preset.K_rep == 0.0
+    assert make_env(EnvConfig(filter_config={}), monitor=False).env.filter.config.D_margin == 0.0
+    with pytest.raises(FilterConfigError, match="D_min"):
+        make_env(EnvConfig(filter_config={"D_min": -1.0}), monitor=False)

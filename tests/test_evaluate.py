@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401
-from agents import EnvConfig, evaluate, make_env, make_policy, summarize
+from agents import RL_FILTER_CONFIG, EnvConfig, evaluate, make_env, make_policy, summarize
 from agents.evaluation import format_table
-from filters import TankCBFSafetyFilter
+from filters import FilterConfig, TankCBFSafetyFilter
 from scripts import evaluate as evaluate_script
 
 REPEAT = 10
@@ -23,8 +23,10 @@ MAX_INNER = 600  # 1.2 s episodes
 def _hand_count(policy_name: str, seed: int, use_filter: bool) -> dict:
     """Step the raw (filtered) env at 500 Hz myself; the policy acts every REPEAT steps."""
     env = gym.make("CollabUR10e-v0", scenario="default", max_episode_steps=MAX_INNER)
-    if use_filter:
-        env = TankCBFSafetyFilter(env)
+    if use_filter:  # the factory's default filter settings, written out here
+        u = env.unwrapped
+        env = TankCBFSafetyFilter(env, FilterConfig(dt=u.dt, qd_max=tuple(u.qd_max),
+                                                    **RL_FILTER_CONFIG))
     policy = make_policy(policy_name, env=env, seed=seed)
     policy.reset(seed)
     obs, _ = env.reset(seed=seed)

@@ -290,3 +290,25 @@ def test_report_summary_is_computed_on_access_and_survives_copies():
     assert d["cbf"] == expected[0] and "_summary_args" not in d
     with pytest.raises(AttributeError):
         _ = r.no_such_field
+
+
+def test_distance_margin_moves_the_barrier_not_the_violation():
+    # D_margin: the barrier keeps D_min + D_margin, a violation is still counted below D_min
+    base = FilterConfig(**WIDE, K_rep=0.0)
+    plain, margin = SafetyFilter(base), SafetyFilter(base.replace(D_margin=0.05))
+    s = cartesian_state(np.zeros(6), obstacle_pos=(0.27, 0.0, 0.0))  # 0.27 m from the TCP
+    for f, h_positive in ((plain, True), (margin, False)):
+        cbf, violation, cost, dist = f.evaluate(s)
+        assert dist == pytest.approx(0.27)
+        assert (cbf["obstacle"] > 0.0) is h_positive
+        assert not violation["obstacle"] and cost == 0.0
+    # moving at the obstacle at 1 m/s: only the margin filter holds the TCP back, to the rate
+    # that keeps h = xi_s (d^2 - (D_min + D_margin)^2) from falling faster than alpha h
+    u_plain = plain.step(s, np.array([1.0, 0, 0, 0, 0, 0]))
+    u_margin = margin.step(s, np.array([1.0, 0, 0, 0, 0, 0]))
+    assert u_plain[0] > u_margin[0]
+    d, D = 0.27, 0.30
+    assert u_margin[0] == pytest.approx((d * d - D * D) / (2 * d), rel=1e-4)  # < 0: backs off
+    assert margin.last_report.violation["obstacle"] is False
+    s_in = cartesian_state(np.zeros(6), obstacle_pos=(0.24, 0.0, 0.0))
+    assert margin.evaluate(s_in)[1]["obstacle"] and plain.evaluate(s_in)[1]["obstacle"]
