@@ -9,7 +9,10 @@ logs to SB3's logger (so to TensorBoard) under ``safety/``:
   per-episode minima);
 * ``safety/ep_interventions``, ``safety/ep_intervention_rate`` (interventions / inner steps);
 * ``safety/violations_total`` (inner steps with cost > 0 since training began),
-  ``safety/episodes_with_violation``, ``safety/qp_failures_total``, ``safety/episodes``.
+  ``safety/episodes_with_violation`` (and ``safety/episodes_with_violation_operator_empty_tank``:
+  those whose first violation came while the operator pulled and the passivity row was binding,
+  see ``agents.evaluation.ONSET_OPERATOR_EMPTY_TANK``), ``safety/qp_failures_total``,
+  ``safety/episodes``.
 
 ``summary()`` returns the totals; ``save_path`` writes them as JSON when training ends.
 """
@@ -29,7 +32,7 @@ __all__ = ["SafetyLoggingCallback"]
 
 class _Episode:
     __slots__ = ("cost_steps", "tank_min", "distance_min", "interventions", "inner_steps",
-                 "qp_failures")
+                 "qp_failures", "onset_operator_empty_tank")
 
     def __init__(self) -> None:
         self.cost_steps = 0
@@ -38,6 +41,7 @@ class _Episode:
         self.interventions = 0
         self.inner_steps = 0
         self.qp_failures = 0
+        self.onset_operator_empty_tank = False
 
 
 class SafetyLoggingCallback(BaseCallback):
@@ -59,6 +63,7 @@ class SafetyLoggingCallback(BaseCallback):
         self.total_qp_failures = 0
         self.episodes = 0
         self.episodes_with_violation = 0
+        self.episodes_with_violation_operator_empty_tank = 0
         self.min_tank_energy = np.inf
         self.min_obstacle_distance = np.inf
         self._recent: dict[str, deque] = {}
@@ -75,6 +80,9 @@ class SafetyLoggingCallback(BaseCallback):
         for i, info in enumerate(infos):
             ep = self._current[i]
             n_cost = int(info.get("n_cost_steps", float(info.get("cost", 0.0)) > 0))
+            if n_cost and not ep.cost_steps:  # the first violation of the episode: its cause
+                ep.onset_operator_empty_tank = bool(info.get("human_active")
+                                                    and info.get("passivity_active"))
             ep.cost_steps += n_cost
             ep.inner_steps += int(info.get("n_inner_steps", 1))
             ep.interventions += int(info.get("n_interventions", 0))
@@ -94,6 +102,8 @@ class SafetyLoggingCallback(BaseCallback):
                 self._current[i] = _Episode()
         self.logger.record("safety/violations_total", self.total_cost_steps)
         self.logger.record("safety/episodes_with_violation", self.episodes_with_violation)
+        self.logger.record("safety/episodes_with_violation_operator_empty_tank",
+                           self.episodes_with_violation_operator_empty_tank)
         self.logger.record("safety/qp_failures_total", self.total_qp_failures)
         self.logger.record("safety/episodes", self.episodes)
         return True
@@ -101,6 +111,7 @@ class SafetyLoggingCallback(BaseCallback):
     def _end_episode(self, ep: _Episode) -> None:
         self.episodes += 1
         self.episodes_with_violation += int(ep.cost_steps > 0)
+        self.episodes_with_violation_operator_empty_tank += int(ep.onset_operator_empty_tank)
         self._recent["cost"].append(ep.cost_steps)
         self._recent["interventions"].append(ep.interventions)
         self._recent["intervention_rate"].append(ep.interventions / max(ep.inner_steps, 1))
@@ -126,6 +137,8 @@ class SafetyLoggingCallback(BaseCallback):
             "inner_steps_total": int(self.total_inner_steps),
             "episodes": int(self.episodes),
             "episodes_with_violation": int(self.episodes_with_violation),
+            "episodes_with_violation_operator_empty_tank": int(
+                self.episodes_with_violation_operator_empty_tank),
             "interventions_total": int(self.total_interventions),
             "qp_failures_total": int(self.total_qp_failures),
             "min_tank_energy": finite(self.min_tank_energy),

@@ -15,9 +15,13 @@ Per-episode figures (``EPISODE_FIELDS``):
 ``tank_energy_min/mean``    min and mean over the inner steps of the tank energy [J] (NaN without
                             the filter)
 ``intervention_rate``       inner steps the filter changed the command / inner steps
-``mean_correction_norm``    mean over the inner steps of ``||q_dot_safe - q_dot_ref||`` [rad/s]
+``mean_correction_norm``    mean over the inner steps of ``||q_dot_safe - q_dot_nominal||``
+                            [rad/s]
 ``qp_failures``             inner steps whose QP failed (the filter fell back to zero velocity)
 ``action_clipped``          inner steps whose action was clipped to the box
+``violation_onset``         ``""`` (no violation), ``"operator_empty_tank"`` (the first one came
+                            in a policy step where the operator pulled and the passivity row was
+                            binding) or ``"other"``
 ==========================  ====================================================================
 """
 
@@ -35,6 +39,7 @@ from agents.policies import Policy
 
 __all__ = [
     "EPISODE_FIELDS",
+    "ONSET_OPERATOR_EMPTY_TANK",
     "evaluate",
     "format_table",
     "plot_run",
@@ -48,7 +53,15 @@ EPISODE_FIELDS = (
     "episode", "seed", "return", "length", "inner_steps", "success", "violation_steps",
     "violation", "min_obstacle_distance", "tank_energy_min", "tank_energy_mean",
     "intervention_rate", "mean_correction_norm", "qp_failures", "action_clipped",
+    "violation_onset",
 )
+
+#: ``violation_onset`` of an episode whose first violation came while the operator was pulling
+#: the tool and the passivity row was binding (the tank at its floor): the filter then keeps the
+#: interaction passive before the distance (the passivity row is hard, the CBFs are slacked;
+#: DESIGN section 5), so such a violation is the operator's pull against an empty tank, whatever
+#: the policy does.
+ONSET_OPERATOR_EMPTY_TANK = "operator_empty_tank"
 
 
 def run_episode(env, policy, seed: int, deterministic: bool = True,
@@ -67,6 +80,7 @@ def run_episode(env, policy, seed: int, deterministic: bool = True,
     tank_min = dist_min = math.inf
     success = False
     clipped = 0
+    onset = ""
     trace: dict[str, list[float]] = {"t": [], "obstacle_distance": [], "tank_energy": []}
     dt = float(getattr(env.unwrapped, "dt", 0.002))
     done = False
@@ -78,7 +92,11 @@ def run_episode(env, policy, seed: int, deterministic: bool = True,
         ret += float(reward)
         length += 1
         inner += n
-        cost_steps += int(info.get("n_cost_steps", float(info.get("cost", 0.0)) > 0))
+        n_cost = int(info.get("n_cost_steps", float(info.get("cost", 0.0)) > 0))
+        if n_cost and not cost_steps:  # the policy step of the first violation: its cause
+            onset = (ONSET_OPERATOR_EMPTY_TANK if info.get("human_active")
+                     and info.get("passivity_active") else "other")
+        cost_steps += n_cost
         interventions += int(info.get("n_interventions", 0))
         qp_failures += int(info.get("n_qp_failures", 0))
         correction += float(info.get("correction_norm_sum", 0.0))
@@ -107,6 +125,7 @@ def run_episode(env, policy, seed: int, deterministic: bool = True,
         "mean_correction_norm": correction / inner if inner else 0.0,
         "qp_failures": qp_failures,
         "action_clipped": clipped,
+        "violation_onset": onset,
     }
     return record, {k: np.asarray(v) for k, v in trace.items()}
 
@@ -150,6 +169,8 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "violation_steps_total": int(col("violation_steps").sum()),
         "violation_steps_mean": float(np.mean(col("violation_steps"))),
         "episodes_with_violation": int(col("violation").sum()),
+        "episodes_with_violation_operator_empty_tank": sum(
+            r.get("violation_onset") == ONSET_OPERATOR_EMPTY_TANK for r in records),
         "violation_episode_rate": float(np.mean(col("violation"))),
         "min_obstacle_distance": _nan_to_none(float(np.nanmin(col("min_obstacle_distance")))),
         "min_obstacle_distance_mean": _nan_to_none(
@@ -170,6 +191,7 @@ _TABLE_ROWS = (
     ("length_mean", "episode length [policy steps]", "{:.1f}"),
     ("violation_steps_total", "violation steps (500 Hz, total)", "{:d}"),
     ("episodes_with_violation", "episodes with a violation", "{:d}"),
+    ("episodes_with_violation_operator_empty_tank", "  began: operator pull, empty tank", "{:d}"),
     ("min_obstacle_distance", "min obstacle distance [m]", "{:.3f}"),
     ("min_obstacle_distance_mean", "min obstacle distance, ep. mean [m]", "{:.3f}"),
     ("tank_energy_min", "tank energy min [J]", "{:.3f}"),

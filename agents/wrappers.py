@@ -19,7 +19,8 @@ key                               over the inner steps
 ``cbf``                           per row, min of h (worst)
 ``slack``                         per row, max (worst)
 ``violation``                     per row, any
-``human_active``, ``action_clipped``  any
+``human_active``, ``action_clipped``,  any
+``passivity_active``
 ``n_interventions``               count of inner steps the filter changed the command: its
                                   ``intervened`` flag (``||q_dot_safe - q_dot_nominal|| >
                                   FilterConfig.intervention_tol``)
@@ -49,7 +50,7 @@ __all__ = ["ActionRepeat", "qp_failed"]
 
 _SUM_KEYS = ("cost",)
 _MIN_KEYS = ("tank_energy", "obstacle_distance")
-_ANY_KEYS = ("human_active", "action_clipped")
+_ANY_KEYS = ("human_active", "action_clipped", "passivity_active")
 _QP_OK = {"solved", "optimal", "success", "ok", "passthrough", "pass_through", "pass-through"}
 
 

@@ -12,7 +12,7 @@ import pytest
 
 import envs  # noqa: F401
 from agents import RL_FILTER_CONFIG, EnvConfig, evaluate, make_env, make_policy, summarize
-from agents.evaluation import format_table
+from agents.evaluation import format_table, run_episode
 from filters import FilterConfig, TankCBFSafetyFilter
 from scripts import evaluate as evaluate_script
 
@@ -122,3 +122,38 @@ def test_evaluate_script_for_a_scripted_policy(tmp_path, capsys):
     assert [r["run"] for r in rows] == ["filter_on"] * 2 + ["filter_off"] * 2
     assert [int(r["seed"]) for r in rows] == [7, 8, 7, 8]
     assert (tmp_path / "eval_filter_on.png").exists()
+
+
+class _ScriptedInfos(gym.Env):
+    """Returns the given infos one per step (an episode of len(infos) steps)."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (30,), np.float64)
+    action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+
+    def __init__(self, infos):
+        self.infos = infos
+
+    def reset(self, *, seed=None, options=None):
+        self.k = 0
+        return np.zeros(30), {}
+
+    def step(self, action):
+        info = {"obstacle_distance": 1.0, "tank_energy": 1.0, **self.infos[self.k]}
+        self.k += 1
+        return np.zeros(30), 0.0, False, self.k == len(self.infos), dict(info)
+
+
+@pytest.mark.parametrize(("first", "onset"), [
+    ({"cost": 1.0, "human_active": True, "passivity_active": True}, "operator_empty_tank"),
+    ({"cost": 1.0, "human_active": True, "passivity_active": False}, "other"),
+    ({"cost": 1.0, "human_active": False, "passivity_active": True}, "other"),
+    ({"cost": 0.0, "human_active": True, "passivity_active": True}, ""),
+])
+def test_violation_onset_is_the_cause_at_the_first_violation(first, onset):
+    # only the policy step of the first violation decides; later steps do not change it
+    later = {"cost": 1.0, "human_active": True, "passivity_active": True}
+    infos = [{"cost": 0.0}, first] + ([later] if first["cost"] else [])
+    rec, _ = run_episode(_ScriptedInfos(infos), make_policy("zero"), seed=0)
+    assert rec["violation_onset"] == onset
+    assert summarize([rec])["episodes_with_violation_operator_empty_tank"] == int(
+        onset == "operator_empty_tank")
