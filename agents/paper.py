@@ -35,9 +35,9 @@ Choices made here (the paper gives no value; each is a :class:`filters.FilterCon
   leaves the field, so the operator's intent path here goes towards the obstacle, holds, and comes
   back (the env's ``paper_passivity`` scene only goes and holds; :func:`scenario_for` extends its
   window, same start, goal, obstacle and timing of the grab).
-* the tank is charged with the commanded task velocity (``gamma = J q_dot``, as in the paper); where
-  the operator's load stalls the velocity servo (the tool held in the field), the tank pays for a
-  commanded drift the robot does not perform, which makes the tank conservative.
+* the tank is charged with the commanded task velocity (``gamma = J q_dot``, as in the paper); the
+  stiff PI servos deliver it against the operator's pull up to their tracking error, so the tank's
+  account is that of the motion the robot performs.
 
 ``time_scale < 1`` compresses every scheduled time of a scene (operator windows, intent paths,
 obstacle trajectory) and the run's duration, and speeds the CBFs up by the same factor
