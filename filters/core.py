@@ -49,7 +49,8 @@ from typing import Any
 import numpy as np
 import qpsolvers
 
-from .admittance import VariableAdmittance
+from . import _kernels
+from .admittance import VariableAdmittance, dls_solve
 from .barriers import GoalBarrier, JointLimitBarrier, ObstacleBarrier
 from .config import FilterConfig
 from .exceptions import FilterInputError
@@ -62,6 +63,8 @@ _add_reduce = np.add.reduce  # a sum without ndarray.sum's Python-level wrapper
 _min_reduce = np.minimum.reduce
 #: FilterReport fields a step's report computes on first access
 _LAZY_FIELDS = frozenset(("cbf", "violation", "cost", "obstacle_distance"))
+
+_KERNELS = None  # filters._kernels.kernels(), loaded by the first SafetyFilter
 
 _STATE_FIELDS = ("q", "p", "J", "points", "point_jacobians", "point_radii", "obstacle_pos",
                  "obstacle_vel")
@@ -132,9 +135,9 @@ class FilterReport:
         # copies of this step's barrier values (the wrapper's info does not read them).
         if name in _LAZY_FIELDS:
             d = self.__dict__
-            args = d.get("_summary_args")
+            args = d.get("_summary_args")  # (function, *its arguments)
             if args is not None:
-                d["cbf"], d["violation"], d["cost"], d["obstacle_distance"] = _summary(*args)
+                d["cbf"], d["violation"], d["cost"], d["obstacle_distance"] = args[0](*args[1:])
                 del d["_summary_args"]
                 return d[name]
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
@@ -180,6 +183,11 @@ class SafetyFilter:
         self._assembler: QPAssembler | None = None
         self._k = -1
         self._finite_buf: np.ndarray | None = None  # the state's arrays, concatenated
+        self._fast: tuple | None = None  # the kernels' arguments (_fast_arrays)
+        self._shape_n = (self.n,)
+        global _KERNELS
+        if _KERNELS is None:
+            _KERNELS = _kernels.kernels()
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -199,10 +207,13 @@ class SafetyFilter:
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["backend"] = None  # solver objects may hold native handles: rebuilt on load
+        state["_fast"] = None  # views of the assembler's arrays: rebuilt from the copy's
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
+        self._fast = None
+        self._shape_n = (self.n,)
         self.backend = make_backend(self.config.solver, self.config.solver_options)
 
     @property
@@ -362,9 +373,20 @@ class SafetyFilter:
     def step(self, state, q_dot_nominal) -> np.ndarray:
         """Safe joint velocity (n,) [rad/s] for ``state``; the details go to :attr:`last_report`."""
         t_start = time.perf_counter()
+        q_nom = np.asarray(q_dot_nominal, dtype=float)
+        b = self.barriers
+        if (type(b["obstacle"]) is ObstacleBarrier and type(b["joint_limits"]) is JointLimitBarrier
+                and type(b["goal"]) is GoalBarrier):
+            q_safe = self._step_fast(state, q_nom, t_start)
+            if q_safe is not None:
+                return q_safe
+        return self._step_general(state, q_nom, t_start)
+
+    def _step_general(self, state, q_nom, t_start) -> np.ndarray:
+        """:meth:`step` through the barrier objects and numpy (any barrier subclass; the
+        reference of the compiled fast path, :meth:`_step_fast`)."""
         cfg = self.config
         n = self.n
-        q_nom = np.asarray(q_dot_nominal, dtype=float)
         if q_nom.shape != (n,):
             raise FilterInputError(f"q_dot_nominal has shape {q_nom.shape}, expected ({n},)")
         if not math.isfinite(sum(q_nom.tolist())) and not np.isfinite(q_nom).all():
@@ -389,6 +411,22 @@ class SafetyFilter:
         t_solve = time.perf_counter()
         x, solver_status = self.backend.solve(problem)
         self.last_solve_time_s = time.perf_counter() - t_solve
+        h_goal = float(values["goal"][0]) if "goal" in values else self._h_goal(state)
+        summary = (_summary, cfg, state.point_radii.copy(), float(state.obstacle_radius),
+                   values["obstacle"], values["joint_limits"], h_goal, T_before,
+                   getattr(self.barriers["obstacle"], "last_sq", None))
+        return self._finish(state, x, solver_status, q_nom, q_ref, W, W_raw, a, F_tank, dropout,
+                            T_before, summary, t_start)
+
+    def _finish(self, state, x, solver_status, q_nom, q_ref, W, W_raw, a, F_tank, dropout,
+                T_before, summary, t_start) -> np.ndarray:
+        """The step after the solve: check the answer, the command (or the fallback), the
+        anti-wind-up, the tank, the report. ``summary``: the report's lazy summary, a function
+        and its arguments."""
+        cfg = self.config
+        n = self.n
+        J = state.J
+        problem = self._assembler.problem
         status, max_res = self._assembler.check(x, cfg.residual_tol)
         if status == "not_found" and solver_status != "not_found":
             status = solver_status
@@ -432,7 +470,6 @@ class SafetyFilter:
         flow = self.tank.update(a, q_safe, inflow_allowed=not dropout, flow=flow_safe)
         self._q_dot_prev = q_safe
 
-        h_goal = float(values["goal"][0]) if "goal" in values else self._h_goal(state)
         correction = math.sqrt(dq @ dq)
         # the report without its summary fields, computed on first access (FilterReport)
         report = FilterReport.__new__(FilterReport)
@@ -444,10 +481,146 @@ class SafetyFilter:
             intervened=correction > cfg.intervention_tol, passivity_active=passivity_active,
             wrench=F_tank, wrench_dropout=dropout, solve_time_s=self.last_solve_time_s,
             step_time_s=0.0, n_qp_failures=self.n_qp_failures, wrench_stale=self._wrench_stale,
-            wrench_overload=W_raw > cfg.W_max, extras={},
-            _summary_args=(cfg, state.point_radii.copy(), float(state.obstacle_radius),
-                           values["obstacle"], values["joint_limits"], h_goal, T_before,
-                           getattr(self.barriers["obstacle"], "last_sq", None)))
+            wrench_overload=W_raw > cfg.W_max, extras={}, _summary_args=summary)
+        self.last_report = report
+        report.step_time_s = time.perf_counter() - t_start
+        return q_safe.copy()
+
+    def _fast_arrays(self, asm: QPAssembler) -> tuple:
+        """The compiled kernels' arguments for the assembler ``asm`` (its arrays, the layout and
+        the parameters as arrays, scratch buffers), made once per assembler."""
+        cfg = self.config
+        L = asm.layout
+        n = self.n
+        obs, jl, goal = (self.barriers[k] for k in ("obstacle", "joint_limits", "goal"))
+        adm = self.admittance
+        lay = np.array([-1 if L.goal is None else L.goal.start,
+                        -1 if L.passivity is None else L.passivity], dtype=np.int64)
+        values = {"dt": cfg.dt, "xi_s": obs.xi_s, "D_min": obs.D_min, "alpha_obstacle": obs.alpha,
+                  "alpha_joint_limits": jl.alpha, "xi_p": goal.xi_p, "alpha_goal": goal.alpha,
+                  "K_rep": adm.K_rep, "D_star": adm.D_star, "dls_threshold": adm.dls_threshold,
+                  "dls_damping": adm.dls_damping, "kappa": cfg.kappa, "W_max": cfg.W_max,
+                  "T": math.nan, "eps": self.tank.eps, "goal_task": float(cfg.goal_task),
+                  "stale_detection": float(cfg.wrench_stale_steps != 0)}
+        prm_build = np.array([values[k] for k in _kernels.BUILD_PARAMS])
+        values = {"residual_tol": cfg.residual_tol, "use_tank": float(cfg.use_tank),
+                  "eps": cfg.eps, "T": math.nan, "T_max": self.tank.T_max,
+                  "anti_windup": float(cfg.anti_windup), "dropout": 0.0,
+                  "slack_weight_sum": asm.slack_weight_sum, "W": math.nan}
+        prm_finish = np.array([values[k] for k in _kernels.FINISH_PARAMS])
+        limits = np.array([jl.q_min, jl.q_max, jl._scale])
+        spans = np.array([(-1, -1) if span is None else span for _, span in asm._slack_spans],
+                         dtype=np.int64).reshape(-1, 2)
+        names = tuple(name for name, _ in asm._slack_spans)
+        return (asm, lay, prm_build, prm_finish, limits, spans, names,
+                np.array(asm._soft_row_list, dtype=np.int64),
+                np.array(asm._hard_row_list, dtype=np.int64),
+                np.empty(n), np.empty(3), np.empty(n), np.empty(8), np.empty(6 + len(names)))
+
+    def _step_fast(self, state, q_nom, t_start) -> np.ndarray | None:
+        """:meth:`step` for the standard barriers through the compiled kernels
+        (:mod:`filters._kernels`). Returns None, having changed nothing, whenever the input is
+        not the common case (bad shapes or values, arrays of another type): :meth:`step` then
+        takes the general path, which raises, falls back or computes as it always did."""
+        if q_nom.shape != self._shape_n:  # the general path raises, before reading the state
+            return None
+        points = getattr(state, "points", None)
+        if type(points) is not np.ndarray or points.ndim != 2 or points.shape[0] < 1:
+            return None
+        k = points.shape[0]
+        asm = self._assembler if k == self._k else None
+        if asm is None:
+            asm = self._layout_for(k)
+        fx = self._fast
+        if fx is None or fx[0] is not asm:
+            fx = self._fast = self._fast_arrays(asm)
+        (_, lay, prm_b, prm_f, limits, spans, names, soft_rows, hard_rows, a, F_rep, jv, so,
+         fo) = fx
+        build, finish = _KERNELS[0], _KERNELS[1]
+        adm = self.admittance
+        M, D = (adm.M, adm.D) if adm.schedule is None else adm.gains(state.t)
+        T_before = self.tank.energy
+        prm_b[13] = T_before
+        n = self.n
+        q_ref = np.empty(n)
+        v_new = np.empty(6)
+        F_own = F_adm = F_tank = np.empty(6)
+        mode = _kernels.MODE_FULL
+        P, qv, A, b = asm.P, asm.q, asm._A, asm._b
+        J = state.J
+        while True:
+            try:
+                code = build(state.t, state.dt, q_nom, state.q, state.p, J, points,
+                             state.point_jacobians, state.point_radii, state.obstacle_pos,
+                             state.obstacle_vel, state.goal_pos, state.wrench, F_adm, F_tank,
+                             adm.v_a, M, D, limits, prm_b, lay, mode, P, qv, A, b, q_ref, v_new,
+                             F_own, a, F_rep, jv, so)
+            except TypeError:  # another type or layout (no such compiled signature)
+                if mode != _kernels.MODE_FULL:
+                    raise  # the same arrays passed the first call
+                return None
+            if code == _kernels.OK:
+                break
+            if code == _kernels.NEED_WRENCH:  # a dropout or stale detection: the Python way
+                F_adm, F_tank, dropout = self._wrench(state)
+                mode = _kernels.MODE_GIVEN_F
+            elif code == _kernels.NEED_DLS:  # J not square or near a singularity: the SVD
+                jv[:] = dls_solve(J, v_new, adm.dls_threshold, adm.dls_damping)
+                mode = _kernels.MODE_GIVEN_F_JV
+            else:  # bad input: only on the first call, nothing changed yet
+                return None
+        if F_tank is F_own:  # the wrench as SafetyFilter._wrench takes a finite sample
+            self._wrench_stale = False
+            self._wrench_last = F_own
+            dropout = False
+        # VariableAdmittance.integrate's state
+        rep = so[6] != 0.0
+        if rep:
+            adm.F_rep = F_rep.copy()
+        elif adm._rep_nonzero:
+            adm.F_rep = np.zeros(3)
+        adm._rep_nonzero = rep
+        adm.v_a = v_new
+        W, W_raw, h_goal, h_obs_min, h_jl_min, dist = so[:6].tolist()
+        asm._W = W  # the diagonal of P the kernel wrote (QPAssembler.set_objective)
+        if self._qdd_dt is not None or not asm.bounds_written:  # else constant: written once
+            asm.set_bounds(*self.bounds())
+        cfg = self.config
+        summary = (_summary_dicts, cfg, dist, h_obs_min, h_jl_min, h_goal, T_before,
+                   state.obstacle_radius)
+
+        t_solve = time.perf_counter()
+        x, solver_status = self.backend.solve(asm.problem)
+        self.last_solve_time_s = time.perf_counter() - t_solve
+
+        code = _kernels.NOT_ACCEPTED
+        if type(x) is np.ndarray and (solver_status == "found" or solver_status == "solved"):
+            q_safe = np.empty(n)
+            prm_f[3] = T_before
+            prm_f[6] = dropout
+            prm_f[8] = W
+            try:
+                code = finish(x, A, b, asm._r, q_ref, q_nom, J, a, asm.lb, asm.ub, soft_rows,
+                              asm.slack_weights, hard_rows, spans, prm_f, v_new, q_safe, fo)
+            except TypeError:
+                code = _kernels.NOT_ACCEPTED
+        if code != _kernels.OK:  # the answer is not used as it is: the Python path decides
+            return self._finish(state, x, solver_status, q_nom, q_ref, W, W_raw, a, F_tank,
+                                dropout, T_before, summary, t_start)
+        out = fo.tolist()
+        max_res, objective, flow, energy, passive, correction = out[:6]
+        self.tank.energy = energy
+        self._q_dot_prev = q_safe
+        report = FilterReport.__new__(FilterReport)
+        report.__dict__.update(
+            q_dot_nominal=q_nom, q_dot_ref=q_ref, q_dot_safe=q_safe, v_a=v_new,
+            tank_energy=energy, tank_energy_before=T_before, tank_flow=flow,
+            slack=dict(zip(names, out[6:], strict=False)), qp_status="solved", fallback=False,
+            max_residual=max_res, objective=objective, W=W, correction_norm=correction,
+            intervened=correction > cfg.intervention_tol, passivity_active=passive != 0.0,
+            wrench=F_tank, wrench_dropout=dropout, solve_time_s=self.last_solve_time_s,
+            step_time_s=0.0, n_qp_failures=self.n_qp_failures, wrench_stale=self._wrench_stale,
+            wrench_overload=W_raw > cfg.W_max, extras={}, _summary_args=summary)
         self.last_report = report
         report.step_time_s = time.perf_counter() - t_start
         return q_safe.copy()

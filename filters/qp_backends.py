@@ -40,6 +40,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from . import _kernels
+
 __all__ = [
     "DEFAULT_OPTIONS",
     "SOLVED",
@@ -279,6 +281,14 @@ class DaqpBackend:
             self._G_sub = self._G[self._scale_idx]
             self._s_sub = self._s[: idx.size]
             self._s_col = self._s_sub[:, None]
+        # per row, for _kernels.daqp_inputs: 0 as is, 1 scaled, 2 scaled if badly scaled
+        self._row_mode = np.zeros(m, dtype=np.int64)
+        if self._one_row is not None:
+            self._row_mode[self._one_row] = 2
+        elif self._scale_idx is not None:
+            self._row_mode[self._scale_idx] = 1
+        elif self.scale_rows:
+            self._row_mode[:] = 1
         self._model = daqp.Model()
         self._bupper = np.empty(n + m)
         self._blower = np.empty(n + m)
@@ -291,7 +301,37 @@ class DaqpBackend:
         self.iterations = 0
 
     def solve(self, P, q, G, h, lb, ub):  # noqa: D102 (QPBackend)
+        try:  # compiled: the bounds and the scaled rows in one call
+            if _kernels.kernels()[2](G, h, lb, ub, self._row_mode, self._G, self._bupper,
+                                     self._blower):
+                G = self._G
+        except TypeError:  # arrays of another type or layout: the numpy reference
+            G = self._inputs_numpy(G, h, lb, ub)
         bu = self._bupper
+        model = self._model
+        if self._ready and self.warm_start:
+            flag = model.update(H=P, f=q, A=G, bupper=bu, blower=self._blower)
+        elif self._ready:  # DAQP copies sense (never writes into it: tested), so _sense0 as is
+            flag = model.update(H=P, f=q, A=G, bupper=bu, blower=self._blower, sense=self._sense0)
+        else:
+            self._sense[:] = self._sense0
+            flag, _ = model.setup(P, q, G, bu, self._blower, self._sense)
+            model.settings = self.options
+            self._ready = flag >= 0
+        if flag < 0:
+            self._ready = False  # set up from scratch next time
+            return self.x, f"daqp:setup {flag}"
+        x, _, exitflag, info = model.solve()  # x: a fresh array each call
+        self.iterations = info["iterations"]
+        if exitflag <= 0:
+            self._ready = False  # a failed solve can leave a bad working set: start clean
+            return self.x, f"daqp:{exitflag}"
+        self.x = x
+        return x, SOLVED
+
+    def _inputs_numpy(self, G, h, lb, ub):
+        """``_kernels.daqp_inputs`` in numpy (the reference): fills ``bupper``, ``blower``;
+        returns the rows to pass (``G`` or the scaled copy)."""
         _minimum(ub, _DAQP_INF, out=self._bu_x)  # +inf -> DAQP's 1e30 (np.clip is slower)
         _maximum(lb, -_DAQP_INF, out=self._bl_x)
         idx = self._scale_idx
@@ -331,26 +371,7 @@ class DaqpBackend:
             _minimum(bh, _DAQP_INF, out=bh)
         else:
             _minimum(h, _DAQP_INF, out=bh)
-        model = self._model
-        if self._ready and self.warm_start:
-            flag = model.update(H=P, f=q, A=G, bupper=bu, blower=self._blower)
-        elif self._ready:  # DAQP copies sense (never writes into it: tested), so _sense0 as is
-            flag = model.update(H=P, f=q, A=G, bupper=bu, blower=self._blower, sense=self._sense0)
-        else:
-            self._sense[:] = self._sense0
-            flag, _ = model.setup(P, q, G, bu, self._blower, self._sense)
-            model.settings = self.options
-            self._ready = flag >= 0
-        if flag < 0:
-            self._ready = False  # set up from scratch next time
-            return self.x, f"daqp:setup {flag}"
-        x, _, exitflag, info = model.solve()  # x: a fresh array each call
-        self.iterations = info["iterations"]
-        if exitflag <= 0:
-            self._ready = False  # a failed solve can leave a bad working set: start clean
-            return self.x, f"daqp:{exitflag}"
-        self.x = x
-        return x, SOLVED
+        return G
 
 
 class DaqpSoftBackend:
@@ -474,17 +495,29 @@ class DaqpSoftBackend:
 class PiqpBackend:
     """PIQP's dense interior-point solver, ``setup`` once, then ``update`` (``warm_start=True``) or
     ``setup`` again each step (the default: the answer depends on this step's data only, at the
-    same cost on this project's QPs: 103 us either way, BENCHMARKS.md).
+    same cost on this project's QPs, BENCHMARKS.md).
 
-    PIQP reads ``P``'s upper triangle and wants column-major matrices: the caller's (row-major)
-    ``G`` is copied into a column-major buffer, ``P`` (symmetric) is passed transposed, free.
-    Rows implied by the bounds get a bounded right-hand side (:func:`_cap_redundant_rows`).
+    Each step PIQP gets the QP without the rows the bounds imply (``_kernels._piqp_reduce``):
+    a row with ``max over the box of G_i x <= h_i`` cannot bind, and its slack column
+    (``slack_rows``: the row of each slack column, as for ``"daqp-soft"``; a pure slack, checked
+    each step) is 0 at the optimum, so both go, the solution unchanged (the slack is rebuilt as
+    ``max(0, G_i x - h_i)``). The filter's joint-limit rows are implied almost always, often
+    some obstacle rows and the passivity row: ~40% less time per solve (measured, BENCHMARKS.md).
+    The kept rows have bounded right-hand sides (PIQP stops at its iteration limit on a row with
+    a huge ``h_i``: measured on the filter's passivity row written ``rhs / ||a||`` with
+    ``||a|| ~ 1e-11``, ``h ~ 5e10``). PIQP reads ``P``'s upper triangle and wants column-major
+    matrices: the reduced ``P`` and ``G`` are written column-major.
     """
 
     name = "piqp"
 
     def __init__(
-        self, n: int, m: int, options: dict[str, Any] | None = None, warm_start: bool = False
+        self,
+        n: int,
+        m: int,
+        options: dict[str, Any] | None = None,
+        warm_start: bool = False,
+        slack_rows: np.ndarray | list[int] | None = None,
     ) -> None:
         import piqp
 
@@ -494,10 +527,17 @@ class PiqpBackend:
         self.options = _options("piqp", options)
         self._piqp = piqp
         self._solver = self._new_solver()
-        self._G = np.zeros((m, n), order="F")
-        self._work = np.empty((m, n))
-        self._h = np.empty(m)
-        self._ready = False
+        rows = np.zeros(0, dtype=np.intp) if slack_rows is None else np.asarray(slack_rows)
+        if rows.size and (rows.size > n or rows.min() < 0 or rows.max() >= m
+                          or np.unique(rows).size != rows.size):
+            raise ValueError(f"slack_rows must be distinct rows of G (m={m}), got {rows}")
+        self._slack_col = np.full(m, -1, dtype=np.int64)  # the slack column of each row
+        self._slack_col[rows] = np.arange(n - rows.size, n)
+        self._Pr, self._qr, self._lbr, self._ubr = np.empty(n * n), np.empty(n), np.empty(n), \
+            np.empty(n)
+        self._Gr, self._hr = np.empty(max(m * n, 1)), np.empty(max(m, 1))
+        self._cols, self._rows = np.empty(n, dtype=np.int64), np.empty(max(m, 1), dtype=np.int64)
+        self._dims: tuple[int, int] | None = None  # (nr, mr) of the last setup
         self.x = np.zeros(n)
         self.iterations = 0
 
@@ -508,23 +548,34 @@ class PiqpBackend:
         return solver
 
     def solve(self, P, q, G, h, lb, ub):  # noqa: D102 (QPBackend)
-        self._G[:] = G
-        h = _cap_redundant_rows(G, h, lb, ub, self._work, self._h)
-        Pt = P.T if P.flags.c_contiguous else P  # symmetric: P.T is P, column-major
+        reduce, expand = _kernels.kernels()[3:5]
+        args = (self._slack_col, self._Pr, self._qr, self._Gr, self._hr, self._lbr, self._ubr,
+                self._cols, self._rows)
+        try:
+            nr, mr = reduce(P, q, G, h, lb, ub, *args)
+        except TypeError:  # another dtype or layout: as float64 C arrays
+            P, q, G, h, lb, ub = (np.ascontiguousarray(v, dtype=float)
+                                  for v in (P, q, G, h, lb, ub))
+            nr, mr = reduce(P, q, G, h, lb, ub, *args)
+        Pr = self._Pr[: nr * nr].reshape(nr, nr).T  # column-major views
+        Gr = self._Gr[: mr * nr].reshape(nr, mr).T if mr else None
+        hr = self._hr[:mr] if mr else None
+        qr, lbr, ubr = self._qr[:nr], self._lbr[:nr], self._ubr[:nr]
         solver = self._solver
-        if self._ready and self.warm_start:
-            solver.update(P=Pt, c=q, G=self._G, h_u=h, x_l=lb, x_u=ub)
+        if self.warm_start and self._dims == (nr, mr):
+            solver.update(P=Pr, c=qr, G=Gr, h_u=hr, x_l=lbr, x_u=ubr)
         else:
-            solver.setup(Pt, q, None, None, self._G, None, h, lb, ub)
-            self._ready = True
+            solver.setup(Pr, qr, None, None, Gr, None, hr, lbr, ubr)
+            self._dims = (nr, mr)
         status = solver.solve()
         result = solver.result
         self.iterations = result.info.iter
         if status != self._piqp.PIQP_SOLVED:
             self._solver = self._new_solver()  # a failed solve may leave a bad state
-            self._ready = False
+            self._dims = None
             return self.x, f"piqp:{status.name}"
-        self.x[:] = result.x
+        expand(np.array(result.x, dtype=float), nr, self._cols, G, h,  # result.x: read-only
+               self._slack_col, self.x)
         return self.x, SOLVED
 
 
@@ -663,7 +714,7 @@ def make_backend(
         return DaqpSoftBackend(n, m, slack_rows, options, scale_rows=scale_rows is not False,
                                warm_start=warm_start)
     if name == "piqp":
-        return PiqpBackend(n, m, options, warm_start)
+        return PiqpBackend(n, m, options, warm_start, slack_rows=slack_rows)
     if name == "proxqp":
         return ProxqpBackend(n, m, options, warm_start)
     raise ValueError(

@@ -1,0 +1,566 @@
+"""Compiled kernels (numba) of the filter's fast path: one step's arithmetic in two calls.
+
+:meth:`filters.core.SafetyFilter.step` spends most of its time in Python/numpy calls on arrays of
+6 to 20 entries (each call 0.5-1.5 us). For the standard barriers (``ObstacleBarrier``,
+``JointLimitBarrier``, ``GoalBarrier``) the same arithmetic runs here, compiled:
+
+* :func:`_build_step` (before the solve) replaces ``SafetyFilter._check_state`` (shapes, ``dt``,
+  finiteness: it only *detects*; the Python checks then raise or name the field),
+  ``SafetyFilter._wrench`` for a finite sample without stale detection,
+  ``VariableAdmittance.integrate``, ``VariableAdmittance.joint_velocity`` / ``dls_solve`` (its
+  square fast path: LU inverse, Frobenius test), ``EnergyTank.power_coefficients`` and
+  ``SafetyFilter.build`` (``QPAssembler.set_objective``, the barriers' ``write_rows``,
+  ``set_passivity``), and computes the report's summary scalars (``_summary``).
+* :func:`_finish_step` (after the solve) replaces ``QPAssembler.check``,
+  ``QPAssembler.answer_summary``, ``SafetyFilter._no_worse_than_stopping``, the clip into the
+  bounds and the passivity repair of ``SafetyFilter.step``,
+  ``VariableAdmittance.clamp_to_realised`` and ``EnergyTank.update``.
+* :func:`_daqp_inputs` replaces the numpy calls of ``DaqpBackend.solve`` (bounds to DAQP's
+  1e30, row scaling); :func:`_piqp_reduce` and :func:`_piqp_expand` give ``PiqpBackend`` the QP
+  without the rows the bounds imply (and their slacks), and the full answer back.
+
+Whenever a kernel meets anything but the common case (a bad input, a non-finite wrench, a
+Jacobian near a singularity, an answer that fails the check) it returns a code without having
+changed the filter's state, and the Python code (the reference, kept) takes over; the tests
+compare every kernel with it (``tests/test_kernels.py``). The operations follow the Python
+code's order; results agree to rounding (matrix products may sum in another order than BLAS).
+
+Compiled on first use with explicit signatures (C-contiguous float64 arrays), cached on disk
+(``cache=True``): an input of another type or layout raises ``TypeError`` at the call, before
+anything runs, and the caller takes the Python path; no compilation ever happens mid-run.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["kernels", "BUILD_PARAMS", "FINISH_PARAMS"]
+
+# _build_step return codes
+OK = 0
+BAD_NOMINAL = 1  # q_dot_nominal: wrong shape or not finite (the Python check raises)
+BAD_STATE = 2  # a state shape, dt or a non-finite entry (the Python check raises or names it)
+NEED_WRENCH = 3  # a non-finite wrench sample or stale detection on: SafetyFilter._wrench
+NEED_DLS = 4  # J not square or possibly near a singularity: dls_solve (SVD)
+# _finish_step return code besides OK
+NOT_ACCEPTED = 1  # x non-finite, a row violated by more than tol, or worse than stopping
+
+# _build_step modes
+MODE_FULL = 0  # wrench from the state
+MODE_GIVEN_F = 1  # F_adm, F_tank given (SafetyFilter._wrench ran)
+MODE_GIVEN_F_JV = 2  # ... and jv = J^+ v_a given (dls_solve ran)
+
+#: names of the entries of _build_step's ``prm`` (float64) in order
+BUILD_PARAMS = ("dt", "xi_s", "D_min", "alpha_obstacle", "alpha_joint_limits", "xi_p",
+                "alpha_goal", "K_rep", "D_star", "dls_threshold", "dls_damping", "kappa",
+                "W_max", "T", "eps", "goal_task", "stale_detection")
+#: names of the entries of _finish_step's ``prm`` (float64) in order
+FINISH_PARAMS = ("residual_tol", "use_tank", "eps", "T", "T_max", "anti_windup", "dropout",
+                 "slack_weight_sum", "W")
+
+_D_FLOOR = 1e-3  # filters.admittance.D_FLOOR
+
+
+def _nanmin(m, v):
+    """``min`` as numpy's ``minimum.reduce``: NaN propagates."""
+    if math.isnan(v) or v < m:
+        return v
+    return m
+
+
+def _build_step(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos,
+                wrench, F_adm, F_tank, v_a, M, D, jl, prm, lay, mode, P, qv, A, b,
+                q_ref, v_new, F_own, a, F_rep, jv, out):
+    """One step's QP written into the assembler's arrays (see the module docstring).
+
+    Inputs: the state's arrays; ``F_adm, F_tank`` (6,) used in modes 1, 2; ``v_a`` (6,) the
+    admittance velocity before the step; ``M, D`` (6,) its gains at ``t``; ``jl`` (3, n):
+    ``q_min, q_max, xi_l / (q_max - q_min)``; ``prm``: :data:`BUILD_PARAMS`; ``lay`` (int):
+    ``[goal row or -1, passivity row or -1]``; ``jv`` (n,): ``J^+ v_a`` in mode 2.
+    Writes ``P[:n, :n]`` diagonal, ``qv[:n]``, the ``q_dot`` columns of the rows ``A[:m]`` and
+    ``b[:m]`` (``G, h``), and the outputs ``q_ref`` (n,), ``v_new`` (6,) (the integrated
+    admittance, before the anti-wind-up), ``F_own`` (6,) (mode 0: a copy of the wrench),
+    ``a = dt J^T F_tank`` (n,), ``F_rep`` (3,), ``jv`` (n,) and ``out = [W, W_raw, h_goal,
+    min h_obstacle, min h_joint_limits, obstacle_distance, repulsion on (0/1)]``.
+    Returns :data:`OK` or a code (then the filter's state must not be committed).
+    """
+    n = jl.shape[1]
+    dt = prm[0]
+    # --- SafetyFilter.step's checks of q_dot_nominal, then _check_state (detect only)
+    if q_nom.shape[0] != n:
+        return BAD_NOMINAL
+    for i in range(n):
+        if not math.isfinite(q_nom[i]):
+            return BAD_NOMINAL
+    k = points.shape[0]
+    if (q.shape[0] != n or J.shape[0] != 6 or J.shape[1] != n or p.shape[0] != 3 or k < 1
+            or points.shape[1] != 3 or pj.shape[0] != k or pj.shape[1] != 3 or pj.shape[2] != n
+            or radii.shape[0] != k or obs_pos.shape[0] != 3 or obs_vel.shape[0] != 3
+            or wrench.shape[0] != 6 or goal_pos.shape[0] != 3):
+        return BAD_STATE
+    if not abs(dt_state - dt) <= 1e-9 * dt:
+        return BAD_STATE
+    total = 0.0
+    for i in range(n):
+        total += q[i]
+    for i in range(3):
+        total += p[i] + obs_pos[i] + obs_vel[i]
+    for i in range(6):
+        for j in range(n):
+            total += J[i, j]
+    for i in range(k):
+        total += radii[i]
+        for d in range(3):
+            total += points[i, d]
+            for j in range(n):
+                total += pj[i, d, j]
+    if not math.isfinite(total):
+        return BAD_STATE
+    if prm[15] != 0.0:  # goal_task
+        for d in range(3):
+            if not math.isfinite(goal_pos[d]):
+                return BAD_STATE
+    # --- SafetyFilter._wrench: a finite sample, no stale detection
+    if mode == MODE_FULL:
+        s = 0.0
+        for i in range(6):
+            s += wrench[i]  # as sum(F.tolist()): an overflowing sum counts as non-finite
+        if not math.isfinite(s) or prm[16] != 0.0:
+            return NEED_WRENCH
+        for i in range(6):
+            F_own[i] = wrench[i]
+        F_adm = F_own
+        F_tank = F_own
+    # --- VariableAdmittance.integrate (semi-implicit Euler with the repulsive force)
+    K_rep, D_star = prm[7], prm[8]
+    rep = False
+    if K_rep > 0.0:
+        dx, dy, dz = p[0] - obs_pos[0], p[1] - obs_pos[1], p[2] - obs_pos[2]
+        d_true = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if not (d_true >= D_star or d_true == 0.0):
+            d = max(d_true, _D_FLOOR)
+            c = K_rep * (1.0 / d - 1.0 / D_star) / (d * d * d_true)
+            F_rep[0], F_rep[1], F_rep[2] = c * dx, c * dy, c * dz
+            rep = True
+    for i in range(6):
+        r = M[i] * v_a[i] + dt * F_adm[i]
+        if rep and i < 3:
+            r += dt * F_rep[i]
+        v_new[i] = r / (M[i] + dt * D[i])
+    # --- VariableAdmittance.joint_velocity: J^+ v_a (dls_solve's LU path)
+    if mode != MODE_GIVEN_F_JV:
+        moving = False
+        for i in range(6):
+            if v_new[i] != 0.0:
+                moving = True
+        if not moving:
+            for j in range(n):
+                jv[j] = 0.0
+        elif n != 6 or not _inverse_apply(J, v_new, prm[9], jv):
+            return NEED_DLS
+    for j in range(n):
+        q_ref[j] = q_nom[j] + jv[j]
+    # --- the objective weight W and the passivity coefficients a = dt J^T F_tank
+    W_raw = 1.0 + prm[11] * (F_adm[0] * F_adm[0] + F_adm[1] * F_adm[1] + F_adm[2] * F_adm[2]
+                             + F_adm[3] * F_adm[3] + F_adm[4] * F_adm[4] + F_adm[5] * F_adm[5])
+    W = prm[12] if prm[12] < W_raw else W_raw
+    for j in range(n):
+        s = 0.0
+        for i in range(6):
+            s += F_tank[i] * J[i, j]
+        a[j] = dt * s
+    # --- QPAssembler.set_objective
+    c = -2.0 * W
+    for j in range(n):
+        P[j, j] = 2.0 * W
+        qv[j] = q_ref[j] * c
+    # --- ObstacleBarrier.write_rows: rows 0..k-1
+    xi_s, D_min, alpha = prm[1], prm[2], prm[3]
+    c = -2.0 * xi_s
+    h_obs_min = math.inf
+    dist = math.inf
+    for i in range(k):
+        g0 = (points[i, 0] - obs_pos[0]) * c
+        g1 = (points[i, 1] - obs_pos[1]) * c
+        g2 = (points[i, 2] - obs_pos[2]) * c
+        for j in range(n):
+            A[i, j] = g0 * pj[i, 0, j] + g1 * pj[i, 1, j] + g2 * pj[i, 2, j]
+        d0, d1, d2 = points[i, 0] - obs_pos[0], points[i, 1] - obs_pos[1], points[i, 2] - obs_pos[2]
+        sq = d0 * d0 + d1 * d1 + d2 * d2
+        rr = radii[i] + D_min
+        rr *= rr
+        h = (sq - rr) * xi_s
+        hv = g0 * obs_vel[0] + g1 * obs_vel[1] + g2 * obs_vel[2]
+        b[i] = hv + h if alpha == 1.0 else hv + alpha * h
+        h_obs_min = _nanmin(h_obs_min, h)
+        dist = _nanmin(dist, math.sqrt(sq) - radii[i])
+    # --- JointLimitBarrier.write_rows: rows k..k+n-1 (diagonal; off-diagonals stay 0)
+    alpha = prm[4]
+    h_jl_min = math.inf
+    for i in range(n):
+        lo, hi, sc = jl[0, i], jl[1, i], jl[2, i]
+        A[k + i, i] = ((q[i] * 2.0 - hi) - lo) * sc
+        h = (hi - q[i]) * sc * (q[i] - lo)
+        b[k + i] = h * alpha
+        h_jl_min = _nanmin(h_jl_min, h)
+    # --- GoalBarrier.write_rows (or SafetyFilter._h_goal)
+    xi_p = prm[5]
+    e0, e1, e2 = p[0] - goal_pos[0], p[1] - goal_pos[1], p[2] - goal_pos[2]
+    h_goal = -xi_p * (e0 * e0 + e1 * e1 + e2 * e2)
+    row = lay[0]
+    if row >= 0:
+        c = 2.0 * xi_p
+        for j in range(n):
+            A[row, j] = (e0 * J[0, j] + e1 * J[1, j] + e2 * J[2, j]) * c
+        b[row] = prm[6] * h_goal
+    # --- SafetyFilter.build's passivity row, scaled to a unit normal
+    row = lay[1]
+    if row >= 0:
+        rhs = prm[13] - prm[14]
+        nrm = 0.0
+        for j in range(n):
+            nrm += a[j] * a[j]
+        nrm = math.sqrt(nrm)
+        if nrm > 1e-12:
+            for j in range(n):
+                A[row, j] = -(a[j] / nrm)
+            b[row] = rhs / nrm
+        else:
+            for j in range(n):
+                A[row, j] = -0.0
+            b[row] = rhs if rhs >= 1.0 else 1.0
+    out[0], out[1], out[2] = W, W_raw, h_goal
+    out[3], out[4], out[5] = h_obs_min, h_jl_min, dist
+    out[6] = 1.0 if rep else 0.0
+    return OK
+
+
+def _inverse_apply(J, v, threshold, out):
+    """``out = J^-1 v`` if ``J`` (n, n) is invertible with ``||J^-1||_F <= 1 / threshold``
+    (then ``s_min >= threshold``: no damping, ``J^+ = J^-1``); False otherwise (the caller runs
+    :func:`filters.admittance.dls_solve`). LU with partial pivoting, as LAPACK's ``dgesv``."""
+    n = J.shape[0]
+    LU = J.copy()
+    Ji = np.eye(n)
+    for c in range(n):  # eliminate column c, pivot = largest |entry| at or below the diagonal
+        piv = c
+        big = abs(LU[c, c])
+        for i in range(c + 1, n):
+            if abs(LU[i, c]) > big:
+                big = abs(LU[i, c])
+                piv = i
+        if big == 0.0:
+            return False
+        if piv != c:
+            for j in range(n):
+                LU[c, j], LU[piv, j] = LU[piv, j], LU[c, j]
+                Ji[c, j], Ji[piv, j] = Ji[piv, j], Ji[c, j]
+        inv = 1.0 / LU[c, c]
+        for i in range(c + 1, n):
+            f = LU[i, c] * inv
+            if f != 0.0:
+                for j in range(c + 1, n):
+                    LU[i, j] -= f * LU[c, j]
+                for j in range(n):
+                    Ji[i, j] -= f * Ji[c, j]
+    for i in range(n - 1, -1, -1):  # back substitution, every column of Ji at once
+        for j in range(n):
+            s = Ji[i, j]
+            for m in range(i + 1, n):
+                s -= LU[i, m] * Ji[m, j]
+            Ji[i, j] = s / LU[i, i]
+    f2 = 0.0
+    for i in range(n):
+        for j in range(n):
+            f2 += Ji[i, j] * Ji[i, j]
+    if not (threshold <= 0.0 or f2 * (threshold * threshold) <= 1.0):
+        return False
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += Ji[i, j] * v[j]
+        out[i] = s
+    return True
+
+
+def _finish_step(x, A, b, r, q_ref, q_nom, J, a, lb, ub, soft_rows, sw, hard_rows, spans, prm,
+                 v_new, q_safe, out):
+    """Check the solver's answer ``x`` and apply it (see the module docstring).
+
+    ``A, b`` (m + 2 nx, nx), (m + 2 nx,): the assembler's stacked ``[G; -I; I] x <= [h; -lb;
+    ub]``; ``r``: scratch (m + 2 nx,); ``soft_rows`` (n_s,): the row of each slack column, ``sw``
+    (n_s,) their weights; ``hard_rows``: rows without slack; ``spans`` (families, 2): the slack
+    entries ``x[start:stop]`` of each family, ``start < 0`` for a hard family; ``prm``:
+    :data:`FINISH_PARAMS`. On :data:`OK`, ``q_safe`` (n,) is the command, ``v_new`` (6,) is
+    clamped (anti-wind-up) and ``out = [max_residual, objective, tank flow credited, T(k+1),
+    passivity active (0/1), ||q_safe - q_nom||, slack max of each family...]``. Returns
+    :data:`NOT_ACCEPTED` without writing ``v_new`` if the answer is not used (the Python path
+    then finds the status).
+    """
+    n = q_nom.shape[0]
+    nx = A.shape[1]
+    tol, W = prm[0], prm[8]
+    if x.shape[0] != nx:
+        return NOT_ACCEPTED
+    s = 0.0
+    for i in range(nx):
+        s += x[i]
+    if not math.isfinite(s):
+        return NOT_ACCEPTED
+    # --- QPAssembler.check: one stacked product
+    viol = -math.inf
+    for i in range(A.shape[0]):
+        t = 0.0
+        for j in range(nx):
+            t += A[i, j] * x[j]
+        t -= b[i]
+        r[i] = t
+        if t > viol or math.isnan(t):
+            viol = t
+    if not viol <= tol:
+        return NOT_ACCEPTED
+    max_res = viol if viol > 0.0 else 0.0
+    # --- QPAssembler.answer_summary and SafetyFilter._no_worse_than_stopping
+    e2 = 0.0
+    r2 = 0.0
+    for i in range(n):
+        d = x[i] - q_ref[i]
+        e2 += d * d
+        r2 += q_ref[i] * q_ref[i]
+    s_x = 0.0
+    s_0 = 0.0
+    for j in range(sw.shape[0]):
+        d = x[n + j]
+        s_x += sw[j] * (d * d)
+        v = b[soft_rows[j]]
+        if v < 0.0:
+            s_0 += sw[j] * (v * v)
+    f_x = W * e2 + s_x
+    stop_feasible = True
+    for i in range(hard_rows.shape[0]):
+        if b[hard_rows[i]] < -tol:
+            stop_feasible = False
+    if stop_feasible:
+        f_0 = W * r2 + s_0
+        if not f_x <= f_0 * (1.0 + 1e-6) + (prm[7] + W * n) * tol * tol + 1e-12:
+            return NOT_ACCEPTED  # "suboptimal"
+    # --- the command: x clipped into the bounds, the passivity repair
+    for i in range(n):
+        v = x[i] if x[i] >= lb[i] else lb[i]  # np.maximum(x, lb), np.minimum(., ub)
+        q_safe[i] = v if v <= ub[i] else ub[i]
+    passive = False
+    known = False  # the flow a . q_safe is known (not changed by the repair)
+    flow = 0.0
+    if prm[1] != 0.0:  # use_tank
+        rhs = prm[3] - prm[2]
+        if 0.0 > rhs:
+            rhs = 0.0
+        flow = 0.0
+        for i in range(n):
+            flow += a[i] * q_safe[i]
+        known = True
+        if flow < -rhs:
+            f = rhs / -flow
+            for i in range(n):
+                q_safe[i] *= f
+            known = False
+        any_a = False
+        for i in range(n):
+            if a[i] != 0.0:
+                any_a = True
+        passive = flow <= -rhs + tol and any_a
+    # --- VariableAdmittance.clamp_to_realised(J (q_safe - q_nom))
+    c2 = 0.0
+    for i in range(n):
+        d = q_safe[i] - q_nom[i]
+        c2 += d * d
+    if prm[5] != 0.0:
+        for i in range(6):
+            vr = 0.0
+            for j in range(n):
+                vr += J[i, j] * (q_safe[j] - q_nom[j])
+            v = v_new[i]
+            if v > 0.0:
+                v_new[i] = v if v <= vr else (vr if vr > 0.0 else 0.0)
+            else:
+                v_new[i] = v if v >= vr else (vr if vr < 0.0 else 0.0)
+    # --- EnergyTank.update
+    if not known:
+        flow = 0.0
+        for i in range(n):
+            flow += a[i] * q_safe[i]
+    if prm[6] != 0.0 and flow > 0.0:  # dropout: losses only
+        flow = 0.0
+    T = prm[3] + flow
+    out[0], out[1], out[2] = max_res, f_x, flow
+    out[3] = prm[4] if prm[4] < T else T
+    out[4] = 1.0 if passive else 0.0
+    out[5] = math.sqrt(c2)
+    for f in range(spans.shape[0]):
+        lo, hi = spans[f, 0], spans[f, 1]
+        m = 0.0
+        if lo >= 0:
+            m = x[lo]
+            for i in range(lo + 1, hi):
+                if x[i] > m:
+                    m = x[i]
+        out[6 + f] = m
+    return OK
+
+
+def _daqp_inputs(G, h, lb, ub, mode, Gs, bu, bl):
+    """``DaqpBackend.solve``'s data for DAQP: ``bu = [min(ub, 1e30); h']``, ``bl = [max(lb,
+    -1e30); -1e30]``, rows scaled by their norm where ``mode[i]`` is 1 (always) or 2 (only if the
+    norm is outside [1e-3, 1e3]): ``Gs[i] = G[i] / ||G_i||``, ``h'_i = h_i / ||G_i||`` (norms
+    floored at 1e-150, as ``_row_norms``; a zero row of mode 2 stays as it is), every
+    ``h'`` capped at 1e30. Returns True if a row was scaled (then pass ``Gs``; its other rows
+    are copies of ``G``), False (pass ``G`` itself)."""
+    m, n = G.shape
+    for j in range(n):
+        u = ub[j]
+        bu[j] = u if u <= 1e30 else 1e30
+        v = lb[j]
+        bl[j] = v if v >= -1e30 else -1e30
+    scaled = False
+    for i in range(m):
+        hi = h[i]
+        if mode[i] != 0:
+            s = 0.0
+            for j in range(n):
+                s += G[i, j] * G[i, j]
+            s = math.sqrt(s)
+            if mode[i] == 1 or (not 1e-3 <= s <= 1e3 and s > 0.0):
+                if not scaled:
+                    for ii in range(m):
+                        for j in range(n):
+                            Gs[ii, j] = G[ii, j]
+                    scaled = True
+                if mode[i] == 1:  # as _row_norms and a division
+                    if s < 1e-150:
+                        s = 1e-150
+                    for j in range(n):
+                        Gs[i, j] = G[i, j] / s
+                    hi = hi / s
+                else:  # DaqpBackend's single row: times 1 / norm, the capped h divided
+                    inv = 1.0 / s
+                    for j in range(n):
+                        Gs[i, j] = G[i, j] * inv
+                    hi = (hi if hi <= 1e30 else 1e30) / s
+        bu[n + i] = hi if hi <= 1e30 else 1e30
+        bl[n + i] = -1e30
+    return scaled
+
+
+def _piqp_reduce(P, q, G, h, lb, ub, slack_col, Pr, qr, Gr, hr, lbr, ubr, cols, rows):
+    """The QP without the rows the bounds imply, for ``PiqpBackend.solve``: returns ``(nr, mr)``.
+
+    A row ``G_i x <= h_i`` is implied when ``max over the box of G_i x <= h_i`` (the maximum
+    ``sum_j max(G_ij lb_j, G_ij ub_j)`` over the columns other than its own slack
+    ``slack_col[i]``, -1 for none); it is dropped, and its slack column with it when that column
+    is a pure slack (only in row i, in P only on the diagonal, ``q = 0``, ``lb <= 0 <= ub``):
+    the slack is then 0 at the optimum, so the reduced QP has the same solution. ``cols`` (nr,),
+    ``rows`` (mr,) the kept columns and rows; ``Pr`` (nr * nr) and ``Gr`` (mr * nr) column-major,
+    ``qr, lbr, ubr`` (nr,), ``hr`` (mr,). Replaces ``_cap_redundant_rows`` (the kept rows have a
+    bounded right-hand side)."""
+    m, n = G.shape
+    drop_col = np.zeros(n, dtype=np.bool_)
+    mr = 0
+    for i in range(m):
+        c = slack_col[i]
+        mb = 0.0
+        for j in range(n):
+            g = G[i, j]
+            if j == c or g == 0.0:
+                continue
+            mb += g * ub[j] if g > 0.0 else g * lb[j]
+        implied = mb <= h[i]
+        if implied and c >= 0:  # its slack must be a pure slack to go with it
+            pure = q[c] == 0.0 and lb[c] <= 0.0 <= ub[c]
+            for j in range(n):
+                if j != c and (P[c, j] != 0.0 or P[j, c] != 0.0):
+                    pure = False
+            for ii in range(m):
+                if ii != i and G[ii, c] != 0.0:
+                    pure = False
+            if pure:
+                drop_col[c] = True
+            else:
+                implied = False
+        if not implied:
+            rows[mr] = i
+            mr += 1
+    nr = 0
+    for j in range(n):
+        if not drop_col[j]:
+            cols[nr] = j
+            nr += 1
+    for jj in range(nr):
+        j = cols[jj]
+        qr[jj] = q[j]
+        lbr[jj] = lb[j]
+        ubr[jj] = ub[j]
+        for ii in range(nr):
+            Pr[jj * nr + ii] = P[cols[ii], j]
+        for ii in range(mr):
+            Gr[jj * mr + ii] = G[rows[ii], j]
+    for ii in range(mr):
+        hr[ii] = h[rows[ii]]
+    return nr, mr
+
+
+def _piqp_expand(xr, nr, cols, G, h, slack_col, x):
+    """``x`` (n,) from the reduced solution ``xr``: the kept columns, and each dropped slack
+    ``delta_i = max(0, G_i x - h_i)`` (0 up to the solver's tolerance: its row is implied)."""
+    m, n = G.shape
+    for j in range(n):
+        x[j] = 0.0
+    for jj in range(nr):
+        x[cols[jj]] = xr[jj]
+    for i in range(m):
+        c = slack_col[i]
+        if c >= 0 and x[c] == 0.0:
+            t = 0.0
+            for j in range(n):
+                if j != c:
+                    t += G[i, j] * x[j]
+            t -= h[i]
+            x[c] = t if t > 0.0 else 0.0
+
+
+_KERNELS = None
+
+
+def kernels():
+    """The compiled ``(_build_step, _finish_step, _daqp_inputs, _piqp_reduce, _piqp_expand)``,
+    made on the first call: loaded from numba's on-disk cache, or compiled (seconds) the first
+    time after an install or an edit of this file."""
+    global _KERNELS
+    if _KERNELS is None:
+        import numba
+        from numba import types as t
+
+        f8, i8, b1 = t.float64, t.int64, t.boolean
+        v = t.Array(f8, 1, "C")
+        m2 = t.Array(f8, 2, "C")
+        m3 = t.Array(f8, 3, "C")
+        iv = t.Array(i8, 1, "C")
+        im = t.Array(i8, 2, "C")
+        jit = dict(cache=True, error_model="numpy", nogil=True)
+        # the helpers first, rebound under their module names: the kernels compiled below call
+        # what these names hold when they are compiled
+        g = globals()
+        g["_nanmin"] = numba.njit(f8(f8, f8), inline="always", **jit)(_nanmin)
+        g["_inverse_apply"] = numba.njit(b1(m2, v, f8, v), **jit)(_inverse_apply)
+        build = numba.njit(
+            i8(f8, f8, v, v, v, m2, m2, m3, v, v, v, v, v, v, v, v, v, v, m2, v, iv, i8,
+               m2, v, m2, v, v, v, v, v, v, v, v), **jit)(_build_step)
+        finish = numba.njit(
+            i8(v, m2, v, v, v, v, m2, v, v, v, iv, v, iv, im, v, v, v, v), **jit)(_finish_step)
+        daqp = numba.njit(b1(m2, v, v, v, iv, m2, v, v), **jit)(_daqp_inputs)
+        reduce = numba.njit(t.UniTuple(i8, 2)(m2, v, m2, v, v, v, iv, v, v, v, v, v, v, iv, iv),
+                            **jit)(_piqp_reduce)
+        expand = numba.njit(t.none(v, i8, iv, m2, v, iv, v), **jit)(_piqp_expand)
+        _KERNELS = (build, finish, daqp, reduce, expand)
+    return _KERNELS

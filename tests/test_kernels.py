@@ -1,0 +1,306 @@
+"""The compiled kernels (filters._kernels) against the Python/numpy code they replace: random
+states and inputs, finite differences for the rows, the general path for unusual inputs. No
+timing here (scripts/benchmark.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pickle
+import time
+
+import numpy as np
+import pytest
+from test_filter_barriers import numeric_dhdq
+from test_filter_kinematics import Q_HOME, ur10e_state
+
+from filters import (
+    GoalBarrier,
+    JointLimitBarrier,
+    ObstacleBarrier,
+    SafetyFilter,
+    SinusoidalGains,
+    _kernels,
+    dls_solve,
+)
+from filters.qp_backends import DaqpBackend, PiqpBackend, _cap_redundant_rows, max_violation
+
+BUILD, FINISH, DAQP_INPUTS, PIQP_REDUCE, PIQP_EXPAND = _kernels.kernels()
+
+CONFIGS = {
+    "default": {},
+    "goal_alphas": {"goal_task": True, "alpha_obstacle": 2.0, "alpha_joint_limits": 0.5,
+                    "alpha_goal": 3.0},
+    "no_tank_no_antiwindup": {"use_tank": False, "anti_windup": False},
+    "qdd_hard_obstacle": {"qdd_max": (20.0,) * 6, "slack_weight_obstacle": math.inf},
+    "stale_detection": {"wrench_stale_steps": 2},
+    "schedule": {"gain_schedule": SinusoidalGains((0.75,) * 3 + (0.25,) * 3,
+                                                  (0.05,) * 3 + (0.025,) * 3, 0.5, 2.0)},
+    "piqp": {"solver": "piqp", "goal_task": True},
+}
+
+REPORT_FIELDS = [f.name for f in dataclasses.fields(__import__("filters").FilterReport)
+                 if f.name not in ("solve_time_s", "step_time_s")]
+
+
+def _states(seed: int, steps: int):
+    """A random walk near the obstacle with a pushing, sometimes dropped-out or repeated
+    wrench, and an occasional singular pose."""
+    rng = np.random.default_rng(seed)
+    q = Q_HOME.copy()
+    F = np.zeros(6)
+    for k in range(steps):
+        q = q + rng.normal(0, 0.02, 6)
+        if k % 17 == 5:
+            q_pose = q.copy()
+            q_pose[2] = 0.0  # elbow stretched: J singular
+        else:
+            q_pose = q
+        p = ur10e_state(q_pose).p
+        if k % 5:  # else repeated bit for bit (stale detection)
+            F = rng.normal(0, 15, 6)
+        w = F.copy()
+        if k % 11 == 3:
+            w[rng.integers(6)] = np.nan
+        yield ur10e_state(q_pose, obstacle_pos=p + rng.uniform(-0.35, 0.35, 3),
+                          obstacle_vel=rng.normal(0, 0.5, 3), wrench=w, t=k * 0.002,
+                          goal_pos=p + rng.uniform(-0.3, 0.3, 3)), rng.uniform(-2, 2, 6)
+
+
+def _assert_reports_close(r1, r2):
+    for name in REPORT_FIELDS:
+        a, b = getattr(r1, name), getattr(r2, name)
+        if isinstance(a, dict):
+            assert a.keys() == b.keys(), name
+            for key in a:
+                assert a[key] == pytest.approx(b[key], rel=1e-9, abs=1e-9), (name, key)
+        elif isinstance(a, np.ndarray):
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-11, err_msg=name)
+        elif isinstance(a, float):
+            assert a == pytest.approx(b, rel=1e-9, abs=1e-11) or (math.isnan(a) and math.isnan(b))
+        else:
+            assert a == b, name
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_fast_step_equals_the_general_path(name, monkeypatch):
+    """The kernels' step (SafetyFilter._step_fast) against the barrier objects and numpy
+    (SafetyFilter._step_general) on the same random states: command, report, state, QP."""
+    fast = SafetyFilter(**CONFIGS[name])
+    ref = SafetyFilter(**CONFIGS[name])
+    n_general = []
+    general = fast._step_general
+    monkeypatch.setattr(fast, "_step_general", lambda *a: n_general.append(1) or general(*a))
+    for s, q_nom in _states(3, 120):
+        u_fast = fast.step(s, q_nom)
+        u_ref = ref._step_general(s, np.asarray(q_nom, dtype=float), time.perf_counter())
+        np.testing.assert_allclose(u_fast, u_ref, rtol=1e-9, atol=1e-11)
+        _assert_reports_close(fast.last_report, ref.last_report)
+        assert fast.tank_energy == pytest.approx(ref.tank_energy, rel=1e-12, abs=1e-14)
+        np.testing.assert_allclose(fast.admittance.v_a, ref.admittance.v_a, rtol=1e-9,
+                                   atol=1e-12)
+        np.testing.assert_allclose(fast.admittance.F_rep, ref.admittance.F_rep, rtol=1e-12)
+        assert fast.admittance._rep_nonzero == ref.admittance._rep_nonzero
+        np.testing.assert_array_equal(fast._wrench_last, ref._wrench_last)
+        assert (fast._wrench_stale, fast._n_wrench_repeats) == (ref._wrench_stale,
+                                                                ref._n_wrench_repeats)
+        pa, pr = fast.last_problem, ref.last_problem
+        for field in ("P", "q", "G", "h", "lb", "ub"):
+            np.testing.assert_allclose(getattr(pa, field), getattr(pr, field), rtol=1e-9,
+                                       atol=1e-11, err_msg=field)
+    assert not n_general  # every step took the compiled path
+    assert fast.n_qp_failures == ref.n_qp_failures
+
+
+def test_rows_match_finite_differences():
+    """The kernel's rows: G = -dh/dq (central differences of the barriers' h, closest points
+    recomputed) and h = dh/dt + alpha h (differences of h along the obstacle's motion)."""
+    rng = np.random.default_rng(7)
+    f = SafetyFilter(goal_task=True, alpha_obstacle=2.0, alpha_joint_limits=0.5, alpha_goal=3.0)
+    for _ in range(4):
+        q = Q_HOME + rng.uniform(-0.6, 0.6, 6)
+        p = ur10e_state(q).p
+        obs, v_obs, goal = p + rng.uniform(-0.4, 0.4, 3), rng.normal(0, 1, 3), p + [0.2, 0, 0]
+
+        def make(qq, t=0.0, obs=obs, v_obs=v_obs, goal=goal):
+            return ur10e_state(qq, obstacle_pos=obs + t * v_obs, obstacle_vel=v_obs,
+                               goal_pos=goal)
+
+        f.step(make(q), np.zeros(6))
+        L = f._assembler.layout
+        G, h = f._assembler.G[:, :6], f._assembler.h
+        for barrier, rows in ((ObstacleBarrier(10.0, 0.25, 2.0), L.obstacle),
+                              (JointLimitBarrier(f.config.q_min, f.config.q_max, 1.0, 0.5),
+                               L.joint_limits),
+                              (GoalBarrier(5.0, 3.0), L.goal)):
+            np.testing.assert_allclose(G[rows], -numeric_dhdq(barrier, make, q), rtol=1e-6,
+                                       atol=1e-6)
+            e = 1e-6
+            dhdt = (barrier.compute_barrier(make(q, e))
+                    - barrier.compute_barrier(make(q, -e))) / (2 * e)
+            np.testing.assert_allclose(h[rows], dhdt + barrier.alpha
+                                       * barrier.compute_barrier(make(q)), rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_inverse_apply_equals_dls_solve(seed):
+    rng = np.random.default_rng(seed)
+    out = np.empty(6)
+    for _ in range(50):
+        J = rng.normal(size=(6, 6))
+        v = rng.normal(size=6)
+        ok = _kernels._inverse_apply(J, v, 0.05, out)
+        s_min = np.linalg.svd(J, compute_uv=False)[-1]
+        if ok:  # the test only passes what is provably undamped
+            assert s_min >= 0.05
+            np.testing.assert_allclose(out, dls_solve(J, v, 0.05, 0.05), rtol=1e-10,
+                                       atol=1e-12)
+            np.testing.assert_allclose(J @ out, v, rtol=1e-9, atol=1e-10)
+        else:
+            assert np.linalg.norm(np.linalg.inv(J), "fro") > 1 / 0.05
+    J = rng.normal(size=(6, 6))
+    J[:, 3] = J[:, 1]  # singular
+    assert not _kernels._inverse_apply(J, np.ones(6), 0.05, out)
+    J[:, 3] = 0.0  # an exactly zero pivot
+    assert not _kernels._inverse_apply(J, np.ones(6), 0.05, out)
+    assert _kernels._inverse_apply(np.eye(6) * 1e-3, np.ones(6), 0.0, out)  # no threshold
+
+
+@pytest.mark.parametrize("scale_rows", [True, False, [14], [3, 4, 5], [1, 7, 9]],
+                         ids=str)
+def test_daqp_inputs_equal_the_numpy_reference(scale_rows):
+    rng = np.random.default_rng(1)
+    n, m = 20, 15
+    fast, ref = DaqpBackend(n, m, scale_rows=scale_rows), DaqpBackend(n, m, scale_rows=scale_rows)
+    for k in range(60):
+        G = rng.normal(size=(m, n)) * 10.0 ** rng.uniform(-6, 6, (m, 1))
+        G[k % m] = 0.0 if k % 3 == 0 else G[k % m]
+        h = rng.normal(size=m) * 10.0 ** rng.uniform(-3, 33, m)
+        h[k % m] = np.inf if k % 4 == 1 else h[k % m]
+        lb = np.where(rng.random(n) < 0.3, -np.inf, -rng.random(n))
+        ub = np.where(rng.random(n) < 0.3, np.inf, rng.random(n))
+        scaled = DAQP_INPUTS(G, h, lb, ub, fast._row_mode, fast._G, fast._bupper, fast._blower)
+        G_ref = ref._inputs_numpy(G, h, lb, ub)
+        np.testing.assert_allclose(fast._G if scaled else G, G_ref, rtol=1e-14, atol=0)
+        np.testing.assert_allclose(fast._bupper, ref._bupper, rtol=1e-14, atol=0)
+        np.testing.assert_array_equal(fast._blower, ref._blower)
+
+
+def _filter_qp(rng, n_q=6, k=7):
+    """A random QP of the filter's structure: q_dot (bounded), one slack per soft row."""
+    m = k + n_q + 1
+    n_s = k + n_q
+    nx = n_q + n_s
+    G = np.zeros((m, nx))
+    G[:k, :n_q] = rng.normal(size=(k, n_q)) * 3.0
+    G[k + np.arange(n_q), np.arange(n_q)] = rng.normal(size=n_q) * 0.3
+    G[-1, :n_q] = rng.normal(size=n_q)
+    G[np.arange(n_s), n_q + np.arange(n_s)] = -1.0
+    h = rng.normal(size=m) * 8.0
+    h[k: k + n_q] = np.abs(h[k: k + n_q]) + 1.0  # joint-limit rows: mostly implied
+    h[-1] = abs(h[-1])  # the hard (passivity) row: q_dot = 0 feasible
+    P = np.diag(np.r_[np.full(n_q, 2.0 * rng.uniform(1, 10)), np.full(n_s, 2e6)])
+    q = np.r_[rng.normal(size=n_q) * 5.0, np.zeros(n_s)]
+    lb = np.r_[-np.full(n_q, 2.0), np.zeros(n_s)]
+    ub = np.r_[np.full(n_q, 2.0), np.full(n_s, np.inf)]
+    return P, q, G, h, lb, ub, np.arange(n_s)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_piqp_reduction_keeps_the_solution(seed):
+    """Rows implied by the bounds dropped with their slacks: the same solution as the full
+    QP (quadprog, exact active set), and the kernel drops exactly the rows the numpy bound of
+    _cap_redundant_rows proves implied."""
+    import qpsolvers
+
+    rng = np.random.default_rng(seed)
+    dropped = 0
+    for _ in range(30):
+        P, q, G, h, lb, ub, rows = _filter_qp(rng)
+        m, nx = G.shape
+        be = PiqpBackend(nx, m, slack_rows=rows)
+        x, status = be.solve(P, q, G, h, lb, ub)
+        assert status == "solved"
+        x_ref = qpsolvers.solve_qp(P, q, G, h, lb=lb, ub=ub, solver="quadprog")
+        np.testing.assert_allclose(x[:6], x_ref[:6], atol=1e-6)
+        assert max_violation(x, G, h, lb, ub) <= 1e-6
+        Gq = G.copy()
+        Gq[:, 6:] = 0.0  # the rows without their own slack
+        box_max = _cap_redundant_rows(Gq, np.full(m, np.inf), lb, ub, np.empty(G.shape),
+                                      np.empty(m)) - 1.0  # max over the box of G_i x
+        nr, mr = be._dims
+        kept = set(be._rows[:mr].tolist())
+        assert kept == {i for i in range(m) if not box_max[i] <= h[i]}
+        assert nr == nx - (m - mr - 1 + (m - 1 in kept))  # the passivity row has no slack
+        dropped += m - mr
+    assert dropped > 0
+
+
+def test_piqp_reduction_keeps_a_slack_that_is_not_pure():
+    rng = np.random.default_rng(5)
+    P, q, G, h, lb, ub, rows = _filter_qp(rng)
+    q[6 + 7] = 1.0  # the first joint-limit slack now has a linear cost: it must stay
+    be = PiqpBackend(G.shape[1], G.shape[0], slack_rows=rows)
+    PIQP_REDUCE(P, q, G, h, lb, ub, be._slack_col, be._Pr, be._qr, be._Gr, be._hr, be._lbr,
+                be._ubr, be._cols, be._rows)
+    _, status = be.solve(P, q, G, h, lb, ub)
+    assert status == "solved" and 7 in be._rows[: be._dims[1]]
+
+
+def test_other_array_types_take_the_general_path():
+    """float32 or non-contiguous arrays: no compiled signature matches (nothing compiles
+    mid-run); the general path gives the same answer."""
+    s, q_nom = next(_states(2, 1))
+    s.wrench[:] = 1.0
+    f_ref = SafetyFilter()
+    u_ref = f_ref.step(s, q_nom)
+    for odd in (dataclasses.replace(s, J=np.asfortranarray(s.J)),
+                dataclasses.replace(s, q=s.q.astype(np.float32).astype(float)[::1]),
+                dataclasses.replace(s, point_jacobians=s.point_jacobians.astype(np.float32))):
+        f = SafetyFilter()
+        n_sigs = len(BUILD.signatures)
+        u = f.step(odd, q_nom)
+        np.testing.assert_allclose(u, u_ref, rtol=1e-6, atol=1e-6)
+        assert len(BUILD.signatures) == n_sigs
+
+
+def test_custom_barrier_takes_the_general_path():
+    class MyObstacle(ObstacleBarrier):
+        pass
+
+    s, q_nom = next(_states(4, 1))
+    f = SafetyFilter()
+    f.barriers["obstacle"] = MyObstacle(10.0, 0.25)
+    u = f.step(s, q_nom)
+    assert f._fast is None  # the kernels were not used
+    np.testing.assert_allclose(u, SafetyFilter().step(s, q_nom), rtol=1e-9, atol=1e-11)
+
+
+def test_pickled_fast_filter_continues_bit_for_bit():
+    f = SafetyFilter(goal_task=True)
+    states = list(_states(6, 60))
+    for s, q in states[:30]:
+        f.step(s, q)
+    g = pickle.loads(pickle.dumps(f))
+    assert g._fast is None
+    for s, q in states[30:]:
+        np.testing.assert_array_equal(f.step(s, q), g.step(s, q))
+        assert f.tank_energy == g.tank_energy
+
+
+def test_piqp_expand_rebuilds_the_slacks():
+    rng = np.random.default_rng(9)
+    P, q, G, h, lb, ub, rows = _filter_qp(rng)
+    m, nx = G.shape
+    be = PiqpBackend(nx, m, slack_rows=rows)
+    nr, mr = PIQP_REDUCE(P, q, G, h, lb, ub, be._slack_col, be._Pr, be._qr, be._Gr, be._hr,
+                         be._lbr, be._ubr, be._cols, be._rows)
+    xr = rng.normal(size=nr)
+    x = np.empty(nx)
+    PIQP_EXPAND(xr, nr, be._cols, G, h, be._slack_col, x)
+    np.testing.assert_array_equal(x[be._cols[:nr]], xr)
+    for i in set(range(m)) - set(be._rows[:mr].tolist()):
+        c = be._slack_col[i]
+        if c >= 0 and c not in be._cols[:nr]:
+            assert x[c] == max(0.0, G[i, :6] @ x[:6] - h[i]) or abs(
+                x[c] - max(0.0, G[i, :6] @ x[:6] - h[i])) < 1e-12
