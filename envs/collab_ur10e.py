@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 from os import path
@@ -11,6 +12,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces, utils
 
+from envs import _kernels
 from envs.kinematics import JOINT_NAMES, QD_MAX
 from envs.scenarios import Scenario, make_scenario
 
@@ -67,6 +69,9 @@ _MJ_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 _NOT_PICKLED = frozenset({"model", "data", "_renderer", "_viewer", "_ezpickle_args",
                           "_ezpickle_kwargs"})
 _DATA_FLAGS = ("flg_energypos", "flg_energyvel", "flg_rnepost", "flg_subtreevel")
+# envs._kernels.kernels(): (update_state, jacobians) compiled, or None (numba missing: the
+# numpy code runs); loaded by the first environment
+_KERNELS: tuple | None = None
 
 
 def _data_arrays(d: mujoco.MjData) -> dict[str, np.ndarray]:
@@ -131,6 +136,13 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a0, a1, a2 = a
     b0, b1, b2 = b
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def _all_finite(a: np.ndarray) -> bool:
+    """``np.isfinite(a).all()`` for a small float array, cheaper: the sum of its entries is
+    finite only if every entry is (NaN and inf propagate); only a finite sum's overflow (entries
+    near 1e308) goes on to the elementwise test."""
+    return math.isfinite(sum(a.tolist())) or bool(np.isfinite(a).all())
 
 
 class CollabUR10eEnv(gym.Env, utils.EzPickle):
@@ -313,6 +325,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
                              "order")
         # anti-wind-up of the integral servos: setpoint within q +- tau_max / kp
         self._act_margin = m.actuator_forcerange[6:, 1] / m.actuator_gainprm[6:, 0]  # [rad]
+        self._act_margin_l = tuple(self._act_margin.tolist())
         self.q_min = m.jnt_range[:6, 0].copy()  # [rad]
         self.q_max = m.jnt_range[:6, 1].copy()  # [rad]
         self._tcp = m.site("tcp").id
@@ -339,6 +352,9 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._radii_r[self._rows] = self._radii
         self._P_r = np.zeros((hi - lo, 3))
         self._dists_r = np.zeros(hi - lo)
+        self._E_r = np.zeros((hi - lo, 3))  # scratch of _update_points
+        self._EA_r = np.zeros((hi - lo, 3))
+        self._s_r = np.zeros(hi - lo)
         self._obstacle_geom = m.geom("obstacle_geom").id
 
         # --- preallocated buffers (the RobotState arrays); q, qd, p, obstacle_vel are views of
@@ -359,10 +375,15 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._goal = np.zeros(3)
         self._wrench = np.zeros(6)  # as measured (noise, NaN)
         self._ft_acc = np.zeros(6)  # tool acceleration [rot; lin] at its CoM, world frame
+        self._ft_loc = np.zeros(6)  # scratch of _read_wrench: the sample in the sensor frame
+        self._ft_tmp = np.zeros(6)
         self._gravity = m.opt.gravity.copy()  # [m/s^2]
         self._human_force = np.zeros(3)
         self._human_active = False
         self._bind_views()
+        global _KERNELS
+        if _KERNELS is None:
+            _KERNELS = _kernels.kernels()
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float64)
@@ -413,20 +434,22 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._update_state()
         if self.render_mode == "human":
             self.render()
-        dist = float(np.linalg.norm(self._p - self._goal))
+        dist = self._goal_distance()
         return self._get_obs(), self._info(dist < self.goal_tolerance, 0.0, 0.0, 0.0, dist)
 
     def step(self, action):
         a = self._check_action(action)
         if self.scenario is None:  # nothing to simulate yet; MuJoCo's state stays untouched
             raise gym.error.ResetNeeded("call reset() before step()")
-        clipped = bool(np.any(np.abs(a) > 1.0))
+        al = a.tolist()  # six floats: Python's max/min beat np.any(np.abs(a) > 1)
+        clipped = max(al) > 1.0 or min(al) < -1.0
         if clipped:
             a = np.clip(a, -1.0, 1.0)
             self._n_clipped += 1
         m, d = self.model, self.data
-        np.multiply(a, self.qd_max, out=self._v_ctrl)
-        self._v_ctrl_i[:] = self._v_ctrl  # the integral servos get the same velocity command
+        # the velocity servos' set-point, and the same velocity command to the integral servos
+        # (one broadcast into the (2, 6) view of ctrl)
+        np.multiply(a, self.qd_max, out=self._v_ctrl_both)
         t_expected = d.time + self.dt
         for _ in range(self.frame_skip):
             mujoco.mj_step2(m, d)  # forces at t: actuation, constraints, F/T; integrate to t + dt
@@ -434,18 +457,17 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             self._read_wrench()
             self._scene_at(float(d.time))  # obstacle, hand, operator force at t + dt (mj_step1)
         # MuJoCo resets the data (time included) when it detects a divergence
-        diverged = abs(d.time - t_expected) > 1e-9 or not np.isfinite(self._v_qpos).all()
+        diverged = abs(d.time - t_expected) > 1e-9 or not _all_finite(self._v_qpos)
         self._update_state()
 
-        dist = float(np.linalg.norm(self._p - self._goal))
+        dist = self._goal_distance()
         is_success = dist < self.goal_tolerance
         reward_dist = -self.dist_weight * dist
         reward_ctrl = -self.ctrl_cost_weight * float(a @ a)
         reward_success = self.success_bonus if is_success else 0.0
         reward = reward_dist + reward_ctrl + reward_success
         terminated = bool(diverged or (is_success and self.terminate_on_success))
-        info = self._info(is_success, reward_dist, reward_ctrl, reward_success, dist)
-        info["action_clipped"] = clipped
+        info = self._info(is_success, reward_dist, reward_ctrl, reward_success, dist, clipped)
         if diverged:
             info["termination_reason"] = self._divergence_reason()
         if self.render_mode == "human":
@@ -564,13 +586,17 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         if self.scenario is None:
             raise RuntimeError("call reset() before robot_state()")
         if not self._pjac_valid:
-            m, d = self.model, self.data
-            P = self._points
-            np.take(self._P_r, self._rows, axis=0, out=P)
-            pj = self._pjac
-            pj[0] = self._tcp_jacobian()[:3]
-            for i in range(1, len(P)):
-                mujoco.mj_jac(m, d, pj[i], None, P[i], self._geom_bodies[i])
+            if _KERNELS is not None:  # the same values as below, in one call
+                _KERNELS[1](*self._v_jac_kargs)
+                self._J_valid = True
+            else:
+                m, d = self.model, self.data
+                np.take(self._P_r, self._rows, axis=0, out=self._points)
+                self._tcp_jacobian()
+                self._pjac[0] = self._v_Jp
+                jac = mujoco.mj_jac
+                for jacp, point, body in self._v_jac_args:  # views bound once (_bind_views)
+                    jac(m, d, jacp, None, point, body)
             self._pjac_valid = True
         return RobotState(
             t=float(self.data.time),
@@ -603,7 +629,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         if a.shape != (6,):
             raise ValueError(f"action must have shape (6,), got shape {a.shape}")
         a = a.astype(np.float64)
-        if not np.isfinite(a).all():
+        if not _all_finite(a):
             bad = np.flatnonzero(~np.isfinite(a)).tolist()
             raise ValueError(f"action has non-finite entries (NaN or inf) at indices {bad}: {a}")
         return a
@@ -613,16 +639,48 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         m, d = self.model, self.data
         self._v_qpos, self._v_qvel, self._v_act = d.qpos, d.qvel, d.act
         self._v_ctrl, self._v_ctrl_i = d.ctrl[:6], d.ctrl[6:]
+        self._v_ctrl_both = d.ctrl.reshape(2, 6)  # row 0 velocity servos, row 1 integral ones
         self._v_tcp = d.site_xpos[self._tcp]
         self._v_ft_R = d.site_xmat[self._ft_site].reshape(3, 3)
         if self._t_adr != self._f_adr + 3:
             raise ValueError("the torque sensor must follow the force sensor in the MJCF")
         self._v_ft = d.sensordata[self._f_adr:self._f_adr + 6]
+        self._v_ft_Rz = self._v_ft_R[2]  # the sensor frame's axes' world z components
+        self._v_ft_RT = self._v_ft_R.T
+        self._v_ft_loc23 = self._ft_loc.reshape(2, 3)
+        self._v_wrench23 = self._wrench.reshape(2, 3)
         self._v_xfrc = d.xfrc_applied[self._tool]
         self._v_tool_com = d.xipos[self._tool]
         self._v_mocap_obs = d.mocap_pos[self._mocap["obstacle"]]
         self._v_mocap_hand = d.mocap_pos[self._mocap["hand"]]
         self._v_geom_xpos, self._v_geom_xmat = d.geom_xpos, d.geom_xmat
+        g = self._gslice
+        self._v_C = d.geom_xpos[g]  # (r, 3) the point range's segment centres
+        self._v_A = d.geom_xmat[g, 2::3]  # (r, 3) their axes (local z), unit
+        self._v_s_col = self._s_r[:, None]
+        # the observation buffer's relative positions; the TCP Jacobian's halves
+        self._v_goal_rel = self._obsbuf[OBS_SLICES["goal_rel"]]
+        self._v_obs_rel = self._obsbuf[OBS_SLICES["obstacle_rel"]]
+        self._v_Jp, self._v_Jr = self._J[:3], self._J[3:]
+        # mj_jac's arguments per robot point but the TCP: (jacp out (3, 6), point (3,), body)
+        self._v_jac_args = [(self._pjac[i], self._points[i], self._geom_bodies[i])
+                            for i in range(1, len(self._points))]
+        # the kernels' arguments (envs._kernels), in their order
+        self._v_state_args = (d.qpos, d.qvel, self._v_tcp, self._goal, self._obs_pos, d.geom_xpos,
+                              d.geom_xmat, g.start, self._half_r, self._radii_r, self._obsbuf,
+                              self._P_r, self._dists_r)
+
+        def last_dof(body: int) -> int:  # the end of the body's dof chain (mj_jac's start)
+            while body and not m.body_dofnum[body]:
+                body = int(m.body_parentid[body])
+            return int(m.body_dofadr[body] + m.body_dofnum[body] - 1) if body else -1
+
+        tcp_body = int(m.site_bodyid[self._tcp])
+        self._v_jac_kargs = (
+            d.cdof, d.subtree_com, m.dof_parentid.astype(np.int64), self._v_tcp,
+            last_dof(tcp_body), int(m.body_rootid[tcp_body]), self._P_r, self._rows,
+            np.array([last_dof(b) for b in self._geom_bodies], dtype=np.int64),
+            m.body_rootid[self._geom_bodies].astype(np.int64), self._J, self._points, self._pjac)
         # F/T conversion, in the sensor frame (fixed in the tool): with s = [force; torque about
         # the sensor origin] the flange exerts on the tool and g_l the tool weight in that frame,
         # the environment's wrench about the TCP is  M s - G g_l  (tool at quasi-equilibrium).
@@ -644,7 +702,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
     def _clamp_setpoints(self) -> None:
         """Anti-wind-up: each integral servo's setpoint within ``q +- tau_max / kp`` of its joint
         (a joint held back, by the table or a torque limit, does not lurch when released)."""
-        q, x, e = self._v_qpos.tolist(), self._v_act.tolist(), self._act_margin.tolist()
+        q, x, e = self._v_qpos.tolist(), self._v_act.tolist(), self._act_margin_l
         for i in range(6):
             lo, hi = q[i] - e[i], q[i] + e[i]
             if x[i] < lo:
@@ -662,9 +720,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         """Distance [m] of the robot at joint positions q to a point: used when drawing scenes."""
         self.data.qpos[:] = q
         mujoco.mj_kinematics(self.model, self.data)
-        self._p[:] = self.data.site_xpos[self._tcp]
         self._obs_pos[:] = pos
-        self._update_points()
+        self._update_state()  # reset() writes the state anew once the scene is drawn
         return self._obstacle_distance
 
     def _scene_at(self, t: float, kinematics_done: bool = False) -> None:
@@ -695,17 +752,23 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
     def _tcp_jacobian(self) -> np.ndarray:
         """TCP Jacobian (6, 6) of the current kinematics, computed once per step."""
         if not self._J_valid:
-            J = self._J
-            mujoco.mj_jacSite(self.model, self.data, J[:3], J[3:], self._tcp)
+            mujoco.mj_jacSite(self.model, self.data, self._v_Jp, self._v_Jr, self._tcp)
             self._J_valid = True
         return self._J
 
     def _read_wrench(self) -> None:
-        """F/T sample of the forward pass just done (kinematics still of the same instant)."""
-        R = self._v_ft_R
-        loc = self._ft_M @ self._v_ft - self._ft_G @ R[2]  # (6,) sensor frame, about the TCP
+        """F/T sample of the forward pass just done (kinematics still of the same instant).
+
+        The products run in preallocated buffers (the same BLAS calls as
+        ``loc = M @ s - G @ R[2]; w = loc.reshape(2, 3) @ R.T``); the inertial force and its
+        moment in scalar arithmetic (the same operations, in the same order, as numpy's on the
+        3-vectors ``m (a + g)`` and ``(c - p) x f``).
+        """
+        loc = self._ft_loc
+        np.matmul(self._ft_M, self._v_ft, out=loc)
+        np.subtract(loc, np.matmul(self._ft_G, self._v_ft_Rz, out=self._ft_tmp), out=loc)
         w = self._wrench
-        np.matmul(loc.reshape(2, 3), R.T, out=w.reshape(2, 3))  # to the world frame
+        np.matmul(self._v_ft_loc23, self._v_ft_RT, out=self._v_wrench23)  # to the world frame
         if self.ft_compensate_inertia:
             # Newton on the tool: F_env = (static reading) + m a_com. MuJoCo's accelerations carry
             # -g (the world is accelerated upwards), hence a_com = acc[3:] + g. The tool's
@@ -713,9 +776,16 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             acc = self._ft_acc
             mujoco.mj_objectAcceleration(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY,
                                          self._tool, acc, 0)
-            f_dyn = self._tool_mass * (acc[3:] + self._gravity)
-            w[:3] += f_dyn
-            w[3:] += _cross(self._v_tool_com - self._v_tcp, f_dyn)
+            _, _, _, ax, ay, az = acc.tolist()
+            gx, gy, gz = self._gravity.tolist()
+            mass = self._tool_mass
+            fx, fy, fz = mass * (ax + gx), mass * (ay + gy), mass * (az + gz)
+            cx, cy, cz = self._v_tool_com.tolist()
+            px, py, pz = self._v_tcp.tolist()
+            rx, ry, rz = cx - px, cy - py, cz - pz
+            w0, w1, w2, w3, w4, w5 = w.tolist()
+            w[:] = (w0 + fx, w1 + fy, w2 + fz,
+                    w3 + (ry * fz - rz * fy), w4 + (rz * fx - rx * fz), w5 + (rx * fy - ry * fx))
         if self._ft_noisy:
             rng = self._ft_rng
             w += self._ft_bias + self._ft_std * rng.standard_normal(6)
@@ -723,44 +793,70 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
                 w[:] = np.nan
 
     def _update_points(self) -> None:
-        """Closest points of the capsule segments to the obstacle centre, and distances."""
-        g = self._gslice
-        C = self._v_geom_xpos[g]  # (r, 3) segment centres (the TCP's: a point)
-        A = self._v_geom_xmat[g, 2::3]  # (r, 3) segment axes (local z), unit
-        E = self._obs_pos - C
-        s = (E * A) @ self._ones3  # (r,) projection on the axis, then clipped to the segment
-        np.maximum(np.minimum(s, self._half_r, out=s), self._neg_half_r, out=s)
+        """Closest points of the capsule segments to the obstacle centre, and distances.
+
+        Every operation writes into a buffer bound once (``_bind_views``): no temporaries.
+        """
+        C = self._v_C  # (r, 3) segment centres (the TCP's: a point)
+        A = self._v_A  # (r, 3) segment axes (local z), unit
+        o = self._obs_pos
+        E, EA, s, ones3 = self._E_r, self._EA_r, self._s_r, self._ones3
+        np.subtract(o, C, out=E)
+        np.matmul(np.multiply(E, A, out=EA), ones3, out=s)  # (r,) projection on the axis,
+        np.maximum(np.minimum(s, self._half_r, out=s), self._neg_half_r, out=s)  # clipped
         P = self._P_r
-        np.multiply(A, s[:, None], out=P)
-        P += C
-        np.subtract(P, self._obs_pos, out=E)
-        np.sqrt((E * E) @ self._ones3, out=self._dists_r)
-        self._dists_r -= self._radii_r
-        self._obstacle_distance = float(self._dists_r.min())
+        np.multiply(A, self._v_s_col, out=P)
+        np.add(P, C, out=P)
+        np.subtract(P, o, out=E)
+        d = self._dists_r
+        np.sqrt(np.matmul(np.multiply(E, E, out=EA), ones3, out=d), out=d)
+        np.subtract(d, self._radii_r, out=d)
+        dl = d.tolist()
+        # Python's min of the floats (numpy's min, a reduction, costs more), NaN as numpy's would
+        # give (a NaN makes the sum NaN; no entry is -inf)
+        self._obstacle_distance = math.nan if math.isnan(sum(dl)) else min(dl)
 
     def _update_state(self) -> None:
-        b = self._obsbuf
-        b[0:6] = self._v_qpos
-        b[6:12] = self._v_qvel
+        """The observation buffer (but the wrench) and the robot points of the current
+        kinematics; the point Jacobians become stale. One compiled call (``envs._kernels``)
+        when numba is there, else :meth:`_update_state_numpy`: the same values."""
+        if _KERNELS is not None:
+            self._obstacle_distance = _KERNELS[0](*self._v_state_args)
+        else:
+            self._update_state_numpy()
+        self._pjac_valid = False
+
+    def _update_state_numpy(self) -> None:
+        """:meth:`_update_state` in numpy (the reference of ``envs._kernels.update_state``)."""
+        self._q[:] = self._v_qpos
+        self._qd[:] = self._v_qvel
         p = self._p
         p[:] = self._v_tcp
-        np.subtract(self._goal, p, out=b[15:18])
-        np.subtract(self._obs_pos, p, out=b[18:21])
+        np.subtract(self._goal, p, out=self._v_goal_rel)
+        np.subtract(self._obs_pos, p, out=self._v_obs_rel)
         self._update_points()
-        self._pjac_valid = False
 
     def _get_obs(self) -> np.ndarray:
         obs = self._obsbuf
         w = self._wrench
-        obs[24:30] = w if np.isfinite(w).all() else np.nan_to_num(w, nan=0.0)
+        obs[24:30] = w if _all_finite(w) else np.nan_to_num(w, nan=0.0)
         out = np.minimum(obs, self._obs_high)
         return np.maximum(out, self._obs_low, out=out)
 
-    def _info(self, is_success, reward_dist, reward_ctrl, reward_success, dist=None) -> dict:
+    def _goal_distance(self) -> float:
+        """``||p - goal||`` [m], as ``np.linalg.norm`` computes it (the square root of the dot
+        product, here of ``goal - p``, already in the observation buffer: the same squares)."""
+        e = self._v_goal_rel
+        return math.sqrt(e @ e)
+
+    def _info(self, is_success, reward_dist, reward_ctrl, reward_success, dist=None,
+              clipped=False) -> dict:
         if dist is None:
-            dist = float(np.linalg.norm(self._p - self._goal))
+            dist = self._goal_distance()
         d_obs = self._obstacle_distance
         cost = 1.0 if (d_obs < self.safety_distance or d_obs < self.obstacle_radius) else 0.0
+        w = self._wrench
+        finite = _all_finite(w)
         return {
             "reward_dist": reward_dist,
             "reward_ctrl": reward_ctrl,
@@ -769,11 +865,12 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             "obstacle_distance": d_obs,
             "distance_to_goal": dist,
             # a dropped-out sample (NaN in the record) reaches the user as 0, flagged
-            "ee_force": np.nan_to_num(self._wrench, nan=0.0, posinf=0.0, neginf=0.0),
-            "ft_dropout": not bool(np.isfinite(self._wrench).all()),
+            "ee_force": (w.copy() if finite
+                         else np.nan_to_num(w, nan=0.0, posinf=0.0, neginf=0.0)),
+            "ft_dropout": not finite,
             "is_success": bool(is_success),
             "human_active": self._human_active,
             "human_force": self._human_force.copy(),
-            "action_clipped": False,
+            "action_clipped": clipped,
             "n_action_clipped": self._n_clipped,
         }

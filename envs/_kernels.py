@@ -1,0 +1,159 @@
+"""Compiled kernels (numba) of the environment's per-step geometry: one call each instead of
+a dozen numpy calls on arrays of 3 to 30 entries (0.3-1 us apiece).
+
+* :func:`update_state` replaces the numpy code of ``CollabUR10eEnv._update_state`` and
+  ``_update_points``: the observation buffer's q, qd, p, goal - p, obstacle - p, the points of
+  the capsule segments closest to the obstacle centre and their distances.
+* :func:`jacobians` replaces ``mujoco.mj_jacSite`` (the TCP Jacobian) and the ``mujoco.mj_jac``
+  calls of ``robot_state()`` (one per robot point): MuJoCo's own formula, ``jacp[:, i] =
+  cdof_lin_i + cdof_ang_i x (point - subtree_com[root])`` and ``jacr[:, i] = cdof_ang_i`` over
+  the point's body's dof chain, from ``data.cdof`` and ``data.subtree_com``.
+
+Both do the same floating-point operations in the same order as the code they replace (numpy's
+elementwise operations, its sums over 3 entries in index order, MuJoCo's ``mju_cross``; no fused
+multiply-add): the results are bit-identical, which ``tests/test_env_kernels.py`` checks against
+the numpy code and MuJoCo on many states. The environment keeps the numpy code and uses it when
+numba is missing.
+
+Compiled on the first environment with explicit signatures and cached on disk (``cache=True``).
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = ["kernels"]
+
+_KERNELS: tuple | None = None
+_LOADED = False
+
+
+def update_state(qpos, qvel, tcp, goal, obs_pos, xpos, xmat, lo, half, radii, obs, P, dists):
+    """Fill ``obs[0:21]`` and the points; returns the smallest distance (NaN if any is NaN).
+
+    ``qpos, qvel`` (6,); ``tcp, goal, obs_pos`` (3,); ``xpos`` (ngeom, 3), ``xmat`` (ngeom, 9):
+    the data's; ``lo``: the first geom of the point range; ``half, radii`` (r,): the segments'
+    half lengths and radii (-inf for a geom of the range that is not a point); ``obs`` (30,) the
+    observation buffer; outputs ``P`` (r, 3) the closest points, ``dists`` (r,) their distances
+    ``||P_i - obs_pos|| - radii_i`` [m].
+    """
+    for i in range(6):
+        obs[i] = qpos[i]
+        obs[6 + i] = qvel[i]
+    p0, p1, p2 = tcp[0], tcp[1], tcp[2]
+    o0, o1, o2 = obs_pos[0], obs_pos[1], obs_pos[2]
+    obs[12] = p0
+    obs[13] = p1
+    obs[14] = p2
+    obs[15] = goal[0] - p0
+    obs[16] = goal[1] - p1
+    obs[17] = goal[2] - p2
+    obs[18] = o0 - p0
+    obs[19] = o1 - p1
+    obs[20] = o2 - p2
+    best = math.inf
+    nan = False
+    for i in range(half.shape[0]):
+        g = lo + i
+        c0, c1, c2 = xpos[g, 0], xpos[g, 1], xpos[g, 2]
+        a0, a1, a2 = xmat[g, 2], xmat[g, 5], xmat[g, 8]  # the segment's axis (local z)
+        s = (o0 - c0) * a0 + (o1 - c1) * a1 + (o2 - c2) * a2  # projection on the axis,
+        h = half[i]
+        if s > h:  # clipped to the segment as np.minimum / np.maximum (NaN stays NaN)
+            s = h
+        if s < -h:
+            s = -h
+        q0, q1, q2 = a0 * s + c0, a1 * s + c1, a2 * s + c2
+        P[i, 0] = q0
+        P[i, 1] = q1
+        P[i, 2] = q2
+        e0, e1, e2 = q0 - o0, q1 - o1, q2 - o2
+        d = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) - radii[i]
+        dists[i] = d
+        if d != d:
+            nan = True
+        elif d < best:
+            best = d
+    return math.nan if nan else best
+
+
+def _point_jacobian(cdof, com, x0, x1, x2, last_dof, dof_parent, jacp, jacr, has_r):
+    """``mj_jac`` for the point ``x`` on a body whose dof chain ends at ``last_dof``."""
+    nv = jacp.shape[1]
+    for j in range(nv):
+        jacp[0, j] = 0.0
+        jacp[1, j] = 0.0
+        jacp[2, j] = 0.0
+        if has_r:
+            jacr[0, j] = 0.0
+            jacr[1, j] = 0.0
+            jacr[2, j] = 0.0
+    f0, f1, f2 = x0 - com[0], x1 - com[1], x2 - com[2]  # offset from the subtree's CoM
+    i = last_dof
+    while i >= 0:
+        w0, w1, w2 = cdof[i, 0], cdof[i, 1], cdof[i, 2]
+        if has_r:
+            jacr[0, i] = w0
+            jacr[1, i] = w1
+            jacr[2, i] = w2
+        jacp[0, i] = cdof[i, 3] + (w1 * f2 - w2 * f1)
+        jacp[1, i] = cdof[i, 4] + (w2 * f0 - w0 * f2)
+        jacp[2, i] = cdof[i, 5] + (w0 * f1 - w1 * f0)
+        i = dof_parent[i]
+
+
+def jacobians(cdof, subtree_com, dof_parent, tcp, tcp_dof, tcp_root, P_r, rows, last_dof,
+              root, J, points, pjac):
+    """The TCP Jacobian ``J`` (6, nv) and the robot points with their Jacobians.
+
+    ``cdof`` (nv, 6), ``subtree_com`` (nbody, 3), ``dof_parent`` (nv,): the data's and the
+    model's; ``tcp`` (3,) the TCP, on a body whose dof chain ends at ``tcp_dof`` and whose root
+    body is ``tcp_root``; ``P_r`` (r, 3) the points of :func:`update_state`, ``rows`` (k,) the
+    record's rows in it, ``last_dof``, ``root`` (k,) per point. Outputs: ``J`` (rows [linear;
+    angular]), ``points`` (k, 3) = ``P_r[rows]``, ``pjac`` (k, 3, nv), row 0 = ``J[:3]``.
+    """
+    _point_jacobian(cdof, subtree_com[tcp_root], tcp[0], tcp[1], tcp[2], tcp_dof, dof_parent,
+                    J[:3], J[3:], True)
+    nv = J.shape[1]
+    for i in range(rows.shape[0]):
+        r = rows[i]
+        x0, x1, x2 = P_r[r, 0], P_r[r, 1], P_r[r, 2]
+        points[i, 0] = x0
+        points[i, 1] = x1
+        points[i, 2] = x2
+        if i == 0:
+            for a in range(3):
+                for j in range(nv):
+                    pjac[0, a, j] = J[a, j]
+        else:
+            _point_jacobian(cdof, subtree_com[root[i]], x0, x1, x2, last_dof[i], dof_parent,
+                            pjac[i], pjac[i], False)
+
+
+def kernels() -> tuple | None:
+    """The compiled ``(update_state, jacobians)``, made on the first call (loaded from numba's
+    on-disk cache, or compiled, a few seconds, after an install or an edit of this file); None
+    if numba is not installed (the environment then runs its numpy code)."""
+    global _KERNELS, _LOADED
+    if not _LOADED:
+        _LOADED = True
+        try:
+            import numba
+            from numba import types as t
+        except ImportError:  # pragma: no cover - numba is a dependency
+            return None
+        f8, i8, b1 = t.float64, t.int64, t.boolean
+        v, va = t.Array(f8, 1, "C"), t.Array(f8, 1, "A")
+        m2, m2a = t.Array(f8, 2, "C"), t.Array(f8, 2, "A")
+        m3 = t.Array(f8, 3, "C")
+        iv = t.Array(i8, 1, "C")
+        jit = dict(cache=True, nogil=True, error_model="numpy")
+        g = globals()
+        g["_point_jacobian"] = numba.njit(
+            t.none(m2, va, f8, f8, f8, i8, iv, m2a, m2a, b1), inline="always",
+            **jit)(_point_jacobian)
+        upd = numba.njit(f8(v, v, v, v, v, m2, m2, i8, v, v, v, m2, v), **jit)(update_state)
+        jac = numba.njit(t.none(m2, m2, iv, v, i8, i8, m2, iv, iv, iv, m2, m2, m3),
+                         **jit)(jacobians)
+        _KERNELS = (upd, jac)
+    return _KERNELS
