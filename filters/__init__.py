@@ -1,6 +1,7 @@
 """Tank-plus-CBF safety filter (Benzi and Secchi) around any policy's joint velocity.
 
-The core (:class:`SafetyFilter`) is pure numpy + qpsolvers and reads a plain state record
+The core (:class:`SafetyFilter`) is numpy + qpsolvers, its per-step arithmetic compiled with
+numba (:mod:`filters._kernels`), and reads a plain state record
 (:class:`RobotState`, docs/ARCHITECTURE.md); :class:`TankCBFSafetyFilter` is the Gymnasium wrapper
 (imported lazily, so the core needs no gymnasium).
 """

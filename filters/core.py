@@ -34,6 +34,12 @@ any other status is a fault, whatever ``x`` it returned), ``x`` passes
 within what ``residual_tol`` allows: a solver that returns a feasible but useless answer, e.g. the
 nominal command with enough slack to excuse any row, is a fault (``"suboptimal"``).
 
+Fast path: with the standard barriers, steps 1-6 run in two compiled kernels
+(:mod:`filters._kernels`, ~18 us a step with DAQP instead of ~67); anything but the common case
+(a bad input, a dropout, a Jacobian near a singularity, an answer the check rejects, arrays of
+another type) is handed to the Python code below, which stays the reference (and the path of
+barrier subclasses).
+
 A non-finite entry in any other field the filter uses returns zero velocity with
 ``fault = "non_finite_state: <field>"``. A malformed nominal command (shape, NaN) or a state record
 of the wrong shape or ``dt`` raises :class:`~filters.exceptions.FilterInputError`.

@@ -502,7 +502,8 @@ class PiqpBackend:
     (``slack_rows``: the row of each slack column, as for ``"daqp-soft"``; a pure slack, checked
     each step) is 0 at the optimum, so both go, the solution unchanged (the slack is rebuilt as
     ``max(0, G_i x - h_i)``). The filter's joint-limit rows are implied almost always, often
-    some obstacle rows and the passivity row: ~40% less time per solve (measured, BENCHMARKS.md).
+    some obstacle rows and the passivity row: 103 -> 60 us per solve on the benchmark's
+    recorded QPs (``python -m scripts.benchmark``).
     The kept rows have bounded right-hand sides (PIQP stops at its iteration limit on a row with
     a huge ``h_i``: measured on the filter's passivity row written ``rhs / ||a||`` with
     ``||a|| ~ 1e-11``, ``h ~ 5e10``). PIQP reads ``P``'s upper triangle and wants column-major
