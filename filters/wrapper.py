@@ -137,37 +137,35 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return self._observation(obs), info
 
     def step(self, action):
-        a = self._validate(action)  # raises before anything changes
+        a, al = self._validate(action)  # raises before anything changes
         if self._state is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        al = a.tolist()  # six floats: Python's min/max beat three numpy calls
-        clipped = max(al) > 1.0 or min(al) < -1.0
+        clipped = max(al) > 1.0 or min(al) < -1.0  # six floats: beats three numpy calls
         if clipped:
             a = np.minimum(np.maximum(a, -1.0), 1.0)
             self._n_clipped += 1
-        q_dot_nominal = a * self.qd_max
-        q_dot_safe = self.filter.step(self._state, q_dot_nominal)
-        report = self.filter.last_report
+        filt = self.filter
+        q_dot_safe = filt.step(self._state, a * self.qd_max)
+        report = filt.last_report
         obs, reward, terminated, truncated, info = self.env.step(q_dot_safe / self.qd_max)
-        self._state = self._base.robot_state()
-        env_cost = float(info.get("cost", 0.0))
-        self._add_state_info(info)
-        info["cost"] = max(env_cost, info["cost"])
-        info["slack"] = report.slack
-        info["qp_status"] = report.qp_status
-        info["qp_fallback"] = report.fallback
-        info["qp_failures"] = report.n_qp_failures
-        info["q_dot_nominal"] = report.q_dot_nominal
-        info["q_dot_ref"] = report.q_dot_ref
-        info["q_dot_safe"] = q_dot_safe
-        info["correction_norm"] = report.correction_norm
-        info["intervened"] = report.intervened
-        info["passivity_active"] = report.passivity_active
-        info["wrench_dropout"] = report.wrench_dropout
-        info["wrench_stale"] = report.wrench_stale
-        info["wrench_overload"] = report.wrench_overload
-        info["action_clipped"] = clipped
-        info["n_action_clipped"] = self._n_clipped
+        state = self._state = self._base.robot_state()
+        cbf, violation, cost, dist = filt.evaluate(state)
+        # the keys in the order of _add_state_info and then the report's; "cost" stays where
+        # the environment put it
+        info.update(tank_energy=filt.tank_energy, cbf=cbf, violation=violation,
+                    cost=max(float(info.get("cost", 0.0)), cost))
+        if "obstacle_distance" not in info:
+            info["obstacle_distance"] = dist
+        if "ee_force" not in info:
+            info["ee_force"] = np.array(state.wrench, dtype=np.float64)
+        info.update(
+            slack=report.slack, qp_status=report.qp_status, qp_fallback=report.fallback,
+            qp_failures=report.n_qp_failures, q_dot_nominal=report.q_dot_nominal,
+            q_dot_ref=report.q_dot_ref, q_dot_safe=q_dot_safe,
+            correction_norm=report.correction_norm, intervened=report.intervened,
+            passivity_active=report.passivity_active, wrench_dropout=report.wrench_dropout,
+            wrench_stale=report.wrench_stale, wrench_overload=report.wrench_overload,
+            action_clipped=clipped, n_action_clipped=self._n_clipped)
         if self.timing:
             info["solve_time_s"] = report.solve_time_s
             info["step_time_s"] = report.step_time_s
@@ -179,7 +177,10 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """Current tank energy T [J]."""
         return self.filter.tank_energy
 
-    def _validate(self, action) -> np.ndarray:
+    def _validate(self, action) -> tuple[np.ndarray, list[float]]:
+        """The action as a float64 copy and as a list of floats; ``ValueError`` if it is not a
+        finite real array of the action's shape (finite: the sum of the floats is, else the
+        elementwise test decides: only an overflowing sum of finite entries gets there)."""
         try:
             a = np.asarray(action)
         except Exception as exc:  # noqa: BLE001 - e.g. ragged sequences
@@ -190,10 +191,11 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if a.shape != self.qd_max.shape:
             raise ValueError(f"action must have shape {self.qd_max.shape}, got shape {a.shape}")
         a = a.astype(np.float64)
-        if not math.isfinite(sum(a.tolist())) and not np.isfinite(a).all():
+        al = a.tolist()
+        if not math.isfinite(sum(al)) and not np.isfinite(a).all():
             bad = np.flatnonzero(~np.isfinite(a)).tolist()
             raise ValueError(f"action has non-finite entries (NaN or inf) at indices {bad}: {a}")
-        return a
+        return a, al
 
     def _add_state_info(self, info: dict[str, Any]) -> None:
         cbf, violation, cost, dist = self.filter.evaluate(self._state)
