@@ -378,6 +378,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._ft_loc = np.zeros(6)  # scratch of _read_wrench: the sample in the sensor frame
         self._ft_tmp = np.zeros(6)
         self._gravity = m.opt.gravity.copy()  # [m/s^2]
+        self._gravity_l = tuple(self._gravity.tolist())
         self._human_force = np.zeros(3)
         self._human_active = False
         self._bind_views()
@@ -467,12 +468,14 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         reward_success = self.success_bonus if is_success else 0.0
         reward = reward_dist + reward_ctrl + reward_success
         terminated = bool(diverged or (is_success and self.terminate_on_success))
-        info = self._info(is_success, reward_dist, reward_ctrl, reward_success, dist, clipped)
+        finite = _all_finite(self._wrench)  # once for the observation and the info
+        info = self._info(is_success, reward_dist, reward_ctrl, reward_success, dist, clipped,
+                          finite)
         if diverged:
             info["termination_reason"] = self._divergence_reason()
         if self.render_mode == "human":
             self.render()
-        return self._get_obs(), reward, terminated, False, info
+        return self._get_obs(finite), reward, terminated, False, info
 
     def render(self):
         if self.render_mode is None:
@@ -777,7 +780,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             mujoco.mj_objectAcceleration(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY,
                                          self._tool, acc, 0)
             _, _, _, ax, ay, az = acc.tolist()
-            gx, gy, gz = self._gravity.tolist()
+            gx, gy, gz = self._gravity_l
             mass = self._tool_mass
             fx, fy, fz = mass * (ax + gx), mass * (ay + gy), mass * (az + gz)
             cx, cy, cz = self._v_tool_com.tolist()
@@ -836,10 +839,13 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         np.subtract(self._obs_pos, p, out=self._v_obs_rel)
         self._update_points()
 
-    def _get_obs(self) -> np.ndarray:
+    def _get_obs(self, finite: bool | None = None) -> np.ndarray:
+        """The clipped observation; ``finite``: whether the wrench is (None: tested here)."""
         obs = self._obsbuf
         w = self._wrench
-        obs[24:30] = w if _all_finite(w) else np.nan_to_num(w, nan=0.0)
+        if finite is None:
+            finite = _all_finite(w)
+        obs[24:30] = w if finite else np.nan_to_num(w, nan=0.0)
         out = np.minimum(obs, self._obs_high)
         return np.maximum(out, self._obs_low, out=out)
 
@@ -850,13 +856,14 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         return math.sqrt(e @ e)
 
     def _info(self, is_success, reward_dist, reward_ctrl, reward_success, dist=None,
-              clipped=False) -> dict:
+              clipped=False, finite=None) -> dict:
         if dist is None:
             dist = self._goal_distance()
         d_obs = self._obstacle_distance
         cost = 1.0 if (d_obs < self.safety_distance or d_obs < self.obstacle_radius) else 0.0
         w = self._wrench
-        finite = _all_finite(w)
+        if finite is None:
+            finite = _all_finite(w)
         return {
             "reward_dist": reward_dist,
             "reward_ctrl": reward_ctrl,

@@ -8,6 +8,7 @@ acceleration at each waypoint), so the motion is smooth.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 
@@ -108,11 +109,13 @@ class Circle(ObstacleTrajectory):
                              f"radius={self.radius}, period={self.period}")
 
     def pos_vel(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        # scalars, then one array each (the same operations as center + [r c, r s, 0])
         w = 2.0 * math.pi / self.period
         ang = w * t + self.phase
         c, s = math.cos(ang), math.sin(ang)
         r = self.radius
-        pos = self.center + np.array([r * c, r * s, 0.0])
+        cx, cy, cz = self.center.tolist()
+        pos = np.array([cx + r * c, cy + r * s, cz + 0.0])
         vel = np.array([-r * w * s, r * w * c, 0.0])
         return pos, vel
 
@@ -127,6 +130,7 @@ class Waypoints(ObstacleTrajectory):
     points: np.ndarray
     times: np.ndarray
     _seg: np.ndarray = field(init=False, repr=False, compare=False)
+    _times_l: tuple = field(init=False, repr=False, compare=False)  # times as floats
 
     def __post_init__(self):
         p = np.asarray(self.points, dtype=np.float64)
@@ -138,14 +142,15 @@ class Waypoints(ObstacleTrajectory):
         object.__setattr__(self, "points", p)
         object.__setattr__(self, "times", t)
         object.__setattr__(self, "_seg", np.diff(p, axis=0))
+        object.__setattr__(self, "_times_l", tuple(t.tolist()))
 
     def pos_vel(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        times = self.times
+        times = self._times_l  # floats: bisect = np.searchsorted(side="right"), cheaper
         if t <= times[0]:
             return self.points[0].copy(), np.zeros(3)
         if t >= times[-1]:
             return self.points[-1].copy(), np.zeros(3)
-        i = int(np.searchsorted(times, t, side="right")) - 1
+        i = bisect.bisect_right(times, t) - 1
         T = times[i + 1] - times[i]
         s, ds = min_jerk((t - times[i]) / T)
         seg = self._seg[i]
