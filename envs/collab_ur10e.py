@@ -448,9 +448,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             a = np.clip(a, -1.0, 1.0)
             self._n_clipped += 1
         m, d = self.model, self.data
-        # the velocity servos' set-point, and the same velocity command to the integral servos
-        # (one broadcast into the (2, 6) view of ctrl)
-        np.multiply(a, self.qd_max, out=self._v_ctrl_both)
+        np.multiply(a, self.qd_max, out=self._v_ctrl)
+        self._v_ctrl_i[:] = self._v_ctrl  # the integral servos get the same velocity command
         t_expected = d.time + self.dt
         for _ in range(self.frame_skip):
             mujoco.mj_step2(m, d)  # forces at t: actuation, constraints, F/T; integrate to t + dt
@@ -642,7 +641,6 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         m, d = self.model, self.data
         self._v_qpos, self._v_qvel, self._v_act = d.qpos, d.qvel, d.act
         self._v_ctrl, self._v_ctrl_i = d.ctrl[:6], d.ctrl[6:]
-        self._v_ctrl_both = d.ctrl.reshape(2, 6)  # row 0 velocity servos, row 1 integral ones
         self._v_tcp = d.site_xpos[self._tcp]
         self._v_ft_R = d.site_xmat[self._ft_site].reshape(3, 3)
         if self._t_adr != self._f_adr + 3:
