@@ -3,9 +3,7 @@
     python -m scripts.env_speed [--steps 20000] [--scenario default]
 
 Prints the time of one ``mj_step`` of the model, of one raw ``env.unwrapped.step``, of one step
-through ``gym.make``'s wrappers, of ``robot_state()`` (fresh, i.e. with the point Jacobians), and
-of one step of ``TankCBFSafetyFilter(gym.make(...))`` (default config, full ``info``) with its
-ratio to the ``gym.make`` step.
+through ``gym.make``'s wrappers, and of ``robot_state()`` (fresh, i.e. with the point Jacobians).
 Each figure is the best of 5 repeats (the least disturbed by other processes). Not a test.
 """
 
@@ -28,10 +26,7 @@ def _best(fn, n: int, repeat: int = 5) -> float:
 
 
 def measure(steps: int = 20000, scenario: str = "default", seed: int = 0) -> dict[str, float]:
-    """Time (seconds per call) of mj_step, a raw env step, a wrapped env step, robot_state(),
-    a filtered env step."""
-    from filters import TankCBFSafetyFilter
-
+    """Time (seconds per call) of mj_step, a raw env step, a wrapped env step, robot_state()."""
     env = gym.make("CollabUR10e-v0", scenario=scenario, max_episode_steps=10**9)
     env.reset(seed=seed)
     u = env.unwrapped
@@ -52,22 +47,11 @@ def measure(steps: int = 20000, scenario: str = "default", seed: int = 0) -> dic
         u._pjac_valid = u._J_valid = False  # as on a fresh step
         u.robot_state()
 
-    fenv = TankCBFSafetyFilter(gym.make("CollabUR10e-v0", scenario=scenario,
-                                        max_episode_steps=10**9))
-    fenv.reset(seed=seed)
-
-    def filtered():
-        _, _, term, trunc, _ = fenv.step(actions[next(it) % steps])
-        if term or trunc:
-            fenv.reset()
-
     out = {
         "env_step_wrapped": _best(wrapped, steps),
         "env_step_raw": _best(raw, steps),
         "robot_state": _best(state, steps),
-        "env_step_filtered": _best(filtered, steps),
     }
-    fenv.close()
     # a bare mj_step of the model, from the start pose, zero command
     m = mujoco.MjModel.from_xml_path(envs.DEFAULT_XML)
     d = mujoco.MjData(m)
@@ -94,9 +78,6 @@ def main(argv=None) -> None:
           f"= {1 / r['env_step_wrapped']:9.0f} steps/s  ({1 / r['env_step_wrapped'] * 0.002:.0f}x "
           f"real time at dt = 2 ms)")
     print(f"robot_state() (fresh)         {r['robot_state'] * 1e6:8.2f} us")
-    print(f"filtered env.step             {r['env_step_filtered'] * 1e6:8.2f} us  "
-          f"= {1 / r['env_step_filtered']:9.0f} steps/s  "
-          f"({r['env_step_filtered'] / r['env_step_wrapped']:.2f}x the gym.make step)")
 
 
 if __name__ == "__main__":
