@@ -9,7 +9,13 @@ a dozen numpy calls on arrays of 3 to 30 entries (0.3-1 us apiece).
   cdof_lin_i + cdof_ang_i x (point - subtree_com[root])`` and ``jacr[:, i] = cdof_ang_i`` over
   the point's body's dof chain, from ``data.cdof`` and ``data.subtree_com``.
 
-Both do the same floating-point operations in the same order as the code they replace (numpy's
+* :func:`clamp_setpoints` and :func:`add_inertial_wrench`: the anti-wind-up clamp of the
+  integral servos and the tool's inertial force added to the F/T wrench (formerly Python scalar
+  code; the F/T conversion's matrix products stay numpy's BLAS calls, whose fused multiply-adds
+  a kernel would not reproduce: the closed loop with the filter turns a last-bit change of the
+  wrench into a visibly different trajectory).
+
+All do the same floating-point operations in the same order as the code they replace (numpy's
 elementwise operations, its sums over 3 entries in index order, MuJoCo's ``mju_cross``; no fused
 multiply-add): the results are bit-identical, which ``tests/test_env_kernels.py`` checks against
 the numpy code and MuJoCo on many states. The environment keeps the numpy code and uses it when
@@ -130,10 +136,37 @@ def jacobians(cdof, subtree_com, dof_parent, tcp, tcp_dof, tcp_root, P_r, rows, 
                             pjac[i], pjac[i], False)
 
 
+def clamp_setpoints(qpos, act, margin):
+    """Each integral servo's setpoint ``act[i]`` (6,) into ``qpos[i] +- margin[i]`` [rad]."""
+    for i in range(6):
+        lo, hi = qpos[i] - margin[i], qpos[i] + margin[i]
+        if act[i] < lo:
+            act[i] = lo
+        elif act[i] > hi:
+            act[i] = hi
+
+
+def add_inertial_wrench(acc, mass, gravity, com, tcp, w):
+    """``w[:3] += f``, ``w[3:] += (com - tcp) x f`` with ``f = mass (acc[3:] + gravity)``: the
+    tool's inertial force (``acc`` (6,) [rot; lin] its acceleration at the CoM ``com``, MuJoCo's,
+    which carries -g) and its moment about the TCP ``tcp``, added to the wrench ``w`` (6,)."""
+    fx = mass * (acc[3] + gravity[0])
+    fy = mass * (acc[4] + gravity[1])
+    fz = mass * (acc[5] + gravity[2])
+    rx, ry, rz = com[0] - tcp[0], com[1] - tcp[1], com[2] - tcp[2]
+    w[0] += fx
+    w[1] += fy
+    w[2] += fz
+    w[3] += ry * fz - rz * fy
+    w[4] += rz * fx - rx * fz
+    w[5] += rx * fy - ry * fx
+
+
 def kernels() -> tuple | None:
-    """The compiled ``(update_state, jacobians)``, made on the first call (loaded from numba's
-    on-disk cache, or compiled, a few seconds, after an install or an edit of this file); None
-    if numba is not installed (the environment then runs its numpy code)."""
+    """The compiled ``(update_state, jacobians, clamp_setpoints, add_inertial_wrench)``, made
+    on the first call (loaded from numba's on-disk cache, or compiled, a few seconds, after an
+    install or an edit of this file); None if numba is not installed (the environment then runs
+    its numpy code, and the last two uncompiled)."""
     global _KERNELS, _LOADED
     if not _LOADED:
         _LOADED = True
@@ -155,5 +188,7 @@ def kernels() -> tuple | None:
         upd = numba.njit(f8(v, v, v, v, v, m2, m2, i8, v, v, v, m2, v), **jit)(update_state)
         jac = numba.njit(t.none(m2, m2, iv, v, i8, i8, m2, iv, iv, iv, m2, m2, m3),
                          **jit)(jacobians)
-        _KERNELS = (upd, jac)
+        clamp = numba.njit(t.none(v, v, v), **jit)(clamp_setpoints)
+        inertial = numba.njit(t.none(v, f8, v, v, v, v), **jit)(add_inertial_wrench)
+        _KERNELS = (upd, jac, clamp, inertial)
     return _KERNELS

@@ -325,7 +325,6 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
                              "order")
         # anti-wind-up of the integral servos: setpoint within q +- tau_max / kp
         self._act_margin = m.actuator_forcerange[6:, 1] / m.actuator_gainprm[6:, 0]  # [rad]
-        self._act_margin_l = tuple(self._act_margin.tolist())
         self.q_min = m.jnt_range[:6, 0].copy()  # [rad]
         self.q_max = m.jnt_range[:6, 1].copy()  # [rad]
         self._tcp = m.site("tcp").id
@@ -378,7 +377,6 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._ft_loc = np.zeros(6)  # scratch of _read_wrench: the sample in the sensor frame
         self._ft_tmp = np.zeros(6)
         self._gravity = m.opt.gravity.copy()  # [m/s^2]
-        self._gravity_l = tuple(self._gravity.tolist())
         self._human_force = np.zeros(3)
         self._human_active = False
         self._bind_views()
@@ -702,14 +700,10 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
 
     def _clamp_setpoints(self) -> None:
         """Anti-wind-up: each integral servo's setpoint within ``q +- tau_max / kp`` of its joint
-        (a joint held back, by the table or a torque limit, does not lurch when released)."""
-        q, x, e = self._v_qpos.tolist(), self._v_act.tolist(), self._act_margin_l
-        for i in range(6):
-            lo, hi = q[i] - e[i], q[i] + e[i]
-            if x[i] < lo:
-                self._v_act[i] = lo
-            elif x[i] > hi:
-                self._v_act[i] = hi
+        (a joint held back, by the table or a torque limit, does not lurch when released).
+        ``envs._kernels.clamp_setpoints``, compiled (or as Python without numba)."""
+        (_KERNELS[2] if _KERNELS is not None else _kernels.clamp_setpoints)(
+            self._v_qpos, self._v_act, self._act_margin)
 
     def _divergence_reason(self) -> str:
         w = self.data.warning
@@ -762,8 +756,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
 
         The products run in preallocated buffers (the same BLAS calls as
         ``loc = M @ s - G @ R[2]; w = loc.reshape(2, 3) @ R.T``); the inertial force and its
-        moment in scalar arithmetic (the same operations, in the same order, as numpy's on the
-        3-vectors ``m (a + g)`` and ``(c - p) x f``).
+        moment in ``envs._kernels.add_inertial_wrench`` (the same operations, in the same order,
+        as numpy's on the 3-vectors ``m (a + g)`` and ``(c - p) x f``).
         """
         loc = self._ft_loc
         np.matmul(self._ft_M, self._v_ft, out=loc)
@@ -777,16 +771,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             acc = self._ft_acc
             mujoco.mj_objectAcceleration(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY,
                                          self._tool, acc, 0)
-            _, _, _, ax, ay, az = acc.tolist()
-            gx, gy, gz = self._gravity_l
-            mass = self._tool_mass
-            fx, fy, fz = mass * (ax + gx), mass * (ay + gy), mass * (az + gz)
-            cx, cy, cz = self._v_tool_com.tolist()
-            px, py, pz = self._v_tcp.tolist()
-            rx, ry, rz = cx - px, cy - py, cz - pz
-            w0, w1, w2, w3, w4, w5 = w.tolist()
-            w[:] = (w0 + fx, w1 + fy, w2 + fz,
-                    w3 + (ry * fz - rz * fy), w4 + (rz * fx - rx * fz), w5 + (rx * fy - ry * fx))
+            (_KERNELS[3] if _KERNELS is not None else _kernels.add_inertial_wrench)(
+                acc, self._tool_mass, self._gravity, self._v_tool_com, self._v_tcp, w)
         if self._ft_noisy:
             rng = self._ft_rng
             w += self._ft_bias + self._ft_std * rng.standard_normal(6)

@@ -11,7 +11,7 @@ import pytest
 import envs
 import envs.collab_ur10e as ce
 
-pytestmark = pytest.mark.skipif(ce._KERNELS is None and envs._kernels.kernels() is None,
+pytestmark = pytest.mark.skipif(envs._kernels.kernels() is None,
                                 reason="numba not installed: the numpy code runs")
 
 
@@ -94,4 +94,28 @@ def test_numpy_path_gives_the_same_trajectory(monkeypatch):
 
     fast = run()
     monkeypatch.setattr(ce, "_KERNELS", None)
+    monkeypatch.setattr(envs._kernels, "kernels", lambda: None)  # a new env must not load them
     assert run() == fast
+    assert ce._KERNELS is None
+
+
+def test_clamp_and_inertial_kernels_are_their_python_bit_for_bit():
+    rng = np.random.default_rng(4)
+    clamp, inertial = envs._kernels.kernels()[2:4]
+    for _ in range(300):
+        q, margin = rng.normal(0, 2, 6), rng.uniform(0.0, 0.5, 6)
+        act = q + rng.normal(0, 0.5, 6)
+        act2 = act.copy()
+        clamp(q, act, margin)
+        envs._kernels.clamp_setpoints(q, act2, margin)
+        assert act.tobytes() == act2.tobytes()
+        assert np.all(np.abs(act - q) <= margin + 1e-12)
+        acc, g, com, tcp = (rng.normal(0, 5, 6), rng.normal(0, 10, 3), rng.normal(0, 1, 3),
+                            rng.normal(0, 1, 3))
+        w = rng.normal(0, 50, 6)
+        w0, w2 = w.copy(), w.copy()
+        inertial(acc, 1.3, g, com, tcp, w)
+        envs._kernels.add_inertial_wrench(acc, 1.3, g, com, tcp, w2)
+        assert w.tobytes() == w2.tobytes()
+        f = 1.3 * (acc[3:] + g)
+        assert np.allclose(w, w0 + np.concatenate([f, np.cross(com - tcp, f)]), rtol=1e-14)
