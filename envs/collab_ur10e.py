@@ -598,22 +598,13 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
                 for jacp, point, body in self._v_jac_args:  # views bound once (_bind_views)
                     jac(m, d, jacp, None, point, body)
             self._pjac_valid = True
-        return RobotState(
-            t=float(self.data.time),
-            dt=self.dt,
-            q=self._q,
-            qd=self._qd,
-            p=self._p,
-            J=self._tcp_jacobian(),
-            points=self._points,
-            point_jacobians=self._pjac,
-            point_radii=self._radii,
-            obstacle_pos=self._obs_pos,
-            obstacle_vel=self._obs_vel,
-            obstacle_radius=self.obstacle_radius,
-            goal_pos=self._goal,
-            wrench=self._wrench,
-        )
+        # positional, in the field order (t, dt, q, qd, p, J, points, point_jacobians,
+        # point_radii, obstacle_pos, obstacle_vel, obstacle_radius, goal_pos, wrench): passing 14
+        # keywords costs twice as much
+        return RobotState(float(self.data.time), self.dt, self._q, self._qd, self._p,
+                          self._tcp_jacobian(), self._points, self._pjac, self._radii,
+                          self._obs_pos, self._obs_vel, self.obstacle_radius, self._goal,
+                          self._wrench)
 
     # ------------------------------------------------------------------------------------------
     # internals

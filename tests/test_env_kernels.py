@@ -119,3 +119,16 @@ def test_clamp_and_inertial_kernels_are_their_python_bit_for_bit():
         assert w.tobytes() == w2.tobytes()
         f = 1.3 * (acc[3:] + g)
         assert np.allclose(w, w0 + np.concatenate([f, np.cross(com - tcp, f)]), rtol=1e-14)
+
+
+def test_robot_state_fields_are_the_buffers_they_name():
+    """robot_state() builds the record positionally: each field holds its own buffer."""
+    u = _env()
+    s = u.robot_state()
+    assert s.t == u.data.time and s.dt == u.dt and s.obstacle_radius == u.obstacle_radius
+    for name, buf in [("q", u._q), ("qd", u._qd), ("p", u._p), ("J", u._J),
+                      ("points", u._points), ("point_jacobians", u._pjac),
+                      ("point_radii", u._radii), ("obstacle_pos", u._obs_pos),
+                      ("obstacle_vel", u._obs_vel), ("goal_pos", u._goal),
+                      ("wrench", u._wrench)]:
+        assert getattr(s, name) is buf, name
