@@ -461,7 +461,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         dist = self._goal_distance()
         is_success = dist < self.goal_tolerance
         reward_dist = -self.dist_weight * dist
-        reward_ctrl = -self.ctrl_cost_weight * float(a @ a)
+        reward_ctrl = -self.ctrl_cost_weight * float(a.dot(a))  # a @ a (the same BLAS dot)
         reward_success = self.success_bonus if is_success else 0.0
         reward = reward_dist + reward_ctrl + reward_success
         terminated = bool(diverged or (is_success and self.terminate_on_success))
@@ -745,16 +745,17 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
     def _read_wrench(self) -> None:
         """F/T sample of the forward pass just done (kinematics still of the same instant).
 
-        The products run in preallocated buffers (the same BLAS calls as
-        ``loc = M @ s - G @ R[2]; w = loc.reshape(2, 3) @ R.T``); the inertial force and its
+        The products run in preallocated buffers through ``ndarray.dot`` (the same BLAS calls,
+        hence the same values, as ``loc = M @ s - G @ R[2]; w = loc.reshape(2, 3) @ R.T``, at
+        less than half of ``np.matmul``'s call overhead); the inertial force and its
         moment in ``envs._kernels.add_inertial_wrench`` (the same operations, in the same order,
         as numpy's on the 3-vectors ``m (a + g)`` and ``(c - p) x f``).
         """
         loc = self._ft_loc
-        np.matmul(self._ft_M, self._v_ft, out=loc)
-        np.subtract(loc, np.matmul(self._ft_G, self._v_ft_Rz, out=self._ft_tmp), out=loc)
+        self._ft_M.dot(self._v_ft, out=loc)
+        np.subtract(loc, self._ft_G.dot(self._v_ft_Rz, out=self._ft_tmp), out=loc)
         w = self._wrench
-        np.matmul(self._v_ft_loc23, self._v_ft_RT, out=self._v_wrench23)  # to the world frame
+        self._v_ft_loc23.dot(self._v_ft_RT, out=self._v_wrench23)  # to the world frame
         if self.ft_compensate_inertia:
             # Newton on the tool: F_env = (static reading) + m a_com. MuJoCo's accelerations carry
             # -g (the world is accelerated upwards), hence a_com = acc[3:] + g. The tool's
@@ -828,7 +829,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         """``||p - goal||`` [m], as ``np.linalg.norm`` computes it (the square root of the dot
         product, here of ``goal - p``, already in the observation buffer: the same squares)."""
         e = self._v_goal_rel
-        return math.sqrt(e @ e)
+        return math.sqrt(e.dot(e))
 
     def _info(self, is_success, reward_dist, reward_ctrl, reward_success, dist=None,
               clipped=False, finite=None) -> dict:
