@@ -229,9 +229,11 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return self.filter.tank_energy
 
     def _validate(self, action) -> tuple[np.ndarray, list[float]]:
-        """The action as a float64 copy and as a list of floats; ``ValueError`` if it is not a
-        finite real array of the action's shape (finite: the sum of the floats is, else the
-        elementwise test decides: only an overflowing sum of finite entries gets there)."""
+        """The action as an array (``np.asarray``: not copied, never written; its products with
+        float64 arrays are float64, as those of a float64 copy would be) and as a list of
+        floats; ``ValueError`` if it is not a finite real array of the action's shape (finite:
+        the sum of the floats is, else the elementwise test decides: only an overflowing sum of
+        finite entries gets there)."""
         try:
             a = np.asarray(action)
         except Exception as exc:  # noqa: BLE001 - e.g. ragged sequences
@@ -241,7 +243,6 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise ValueError(f"action must be a real numeric array, got dtype {a.dtype}")
         if a.shape != self.qd_max.shape:
             raise ValueError(f"action must have shape {self.qd_max.shape}, got shape {a.shape}")
-        a = a.astype(np.float64)
         al = a.tolist()
         if not math.isfinite(sum(al)) and not np.isfinite(a).all():
             bad = np.flatnonzero(~np.isfinite(a)).tolist()
