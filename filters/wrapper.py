@@ -202,21 +202,31 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         state = self._state = self._base.robot_state()
         cbf, violation, cost, dist = self._evaluate(state)
         # the keys in the order of _add_state_info and then the report's; "cost" stays where
-        # the environment put it
-        info.update(tank_energy=filt.tank_energy, cbf=cbf, violation=violation,
-                    cost=max(float(info.get("cost", 0.0)), cost))
+        # the environment put it (item assignments: cheaper than dict.update with keywords)
+        env_cost = float(info.get("cost", 0.0))
+        info["tank_energy"] = filt.tank_energy
+        info["cbf"] = cbf
+        info["violation"] = violation
+        info["cost"] = max(env_cost, cost)
         if "obstacle_distance" not in info:
             info["obstacle_distance"] = dist
         if "ee_force" not in info:
             info["ee_force"] = np.array(state.wrench, dtype=np.float64)
-        info.update(
-            slack=report.slack, qp_status=report.qp_status, qp_fallback=report.fallback,
-            qp_failures=report.n_qp_failures, q_dot_nominal=report.q_dot_nominal,
-            q_dot_ref=report.q_dot_ref, q_dot_safe=q_dot_safe,
-            correction_norm=report.correction_norm, intervened=report.intervened,
-            passivity_active=report.passivity_active, wrench_dropout=report.wrench_dropout,
-            wrench_stale=report.wrench_stale, wrench_overload=report.wrench_overload,
-            action_clipped=clipped, n_action_clipped=self._n_clipped)
+        info["slack"] = report.slack
+        info["qp_status"] = report.qp_status
+        info["qp_fallback"] = report.fallback
+        info["qp_failures"] = report.n_qp_failures
+        info["q_dot_nominal"] = report.q_dot_nominal
+        info["q_dot_ref"] = report.q_dot_ref
+        info["q_dot_safe"] = q_dot_safe
+        info["correction_norm"] = report.correction_norm
+        info["intervened"] = report.intervened
+        info["passivity_active"] = report.passivity_active
+        info["wrench_dropout"] = report.wrench_dropout
+        info["wrench_stale"] = report.wrench_stale
+        info["wrench_overload"] = report.wrench_overload
+        info["action_clipped"] = clipped
+        info["n_action_clipped"] = self._n_clipped
         if self.timing:
             info["solve_time_s"] = report.solve_time_s
             info["step_time_s"] = report.step_time_s
