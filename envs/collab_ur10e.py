@@ -69,8 +69,9 @@ _MJ_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 _NOT_PICKLED = frozenset({"model", "data", "_renderer", "_viewer", "_ezpickle_args",
                           "_ezpickle_kwargs"})
 _DATA_FLAGS = ("flg_energypos", "flg_energyvel", "flg_rnepost", "flg_subtreevel")
-# envs._kernels.kernels(): (update_state, jacobians) compiled, or None (numba missing: the
-# numpy code runs); loaded by the first environment
+# envs._kernels.kernels(): (update_state, jacobians, clamp_setpoints, add_inertial_wrench)
+# compiled, or None (numba missing: the numpy and mj_jac code runs, the last two uncompiled, the
+# same values); loaded by the first environment
 _KERNELS: tuple | None = None
 
 
