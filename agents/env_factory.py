@@ -36,14 +36,17 @@ ENV_ID = "CollabUR10e-v0"
 #:   0.25 m. The filter's model is ``q_dot = u``; the real servos fall behind a command the
 #:   torque limits cannot follow (a command that reverses, a link pressed on the table) by up to
 #:   about 1 rad/s for a few steps, which without a margin ended closer than D_min.
-#: * ``q_max[1] = 0`` (shoulder lift): the upper arm stays at or above the horizontal, so the
-#:   elbow cannot rest on the table, where the contact blocked the escape the obstacle's CBF
-#:   commanded. The start poses (-1.8 +- 0.05 rad) are inside.
+#: * shoulder lift in ``[-pi, 0]`` (``q_min[1]``, ``q_max[1]``): the upper arm stays at or above
+#:   the horizontal, on either side, so the elbow cannot rest on the table, where the contact
+#:   blocked the escape the obstacle's CBF commanded. The start poses (-1.8 +- 0.05 rad) are
+#:   inside.
 #: * ``K_rep = 0``: no repulsive potential, so a safe command with nobody touching the tool passes
 #:   unchanged (the filter intervenes only when it must; the CBF does the avoiding).
 RL_FILTER_CONFIG: dict[str, Any] = {
     "D_margin": 0.05,
     "K_rep": 0.0,
+    "q_min": [-6.283185307179586, -3.141592653589793, -3.141592653589793, -6.283185307179586,
+              -6.283185307179586, -6.283185307179586],
     "q_max": [6.283185307179586, 0.0, 3.141592653589793, 6.283185307179586, 6.283185307179586,
               6.283185307179586],
 }
