@@ -74,6 +74,7 @@ def run_soak(steps: int, seed: int = 0, warmup: int = 20_000, scenario: str = "d
     env = TankCBFSafetyFilter(base, cfg)
     eps = cfg.eps
     qd_lim = np.asarray(cfg.qd_max) + 1e-9
+    ctrl_lim = np.tile(qd_lim, 2)  # the velocity servos, then the integral ones: one command
     data = u.data
     rng = np.random.default_rng(seed)
     # allocated and touched (fill) before the memory baseline: np.zeros' pages would otherwise
@@ -114,7 +115,7 @@ def run_soak(steps: int, seed: int = 0, warmup: int = 20_000, scenario: str = "d
         if not T >= eps - 1e-9:
             counts["tank_below_eps"] += 1
         if not (np.abs(info["q_dot_safe"]) <= qd_lim).all() or \
-                not (np.abs(data.ctrl) <= qd_lim).all():
+                not (np.abs(data.ctrl) <= ctrl_lim).all():
             counts["speed_over_limit"] += 1
         counts["qp_fallbacks"] += info["qp_fallback"]
         counts["wrench_dropouts"] += info["wrench_dropout"]

@@ -87,8 +87,10 @@ class SafetyMonitor:
         assert (np.abs(u) <= lim).all(), f"q_dot_safe {u} over the limits"
         ctrl = self.base.data.ctrl[: len(lim)]
         if "termination_reason" not in info:  # MuJoCo resets the data when it diverges
-            # the filter's output is what reached MuJoCo (through a / qd_max * qd_max)
+            # the filter's output is what reached MuJoCo (through a / qd_max * qd_max), the same
+            # command for the velocity servos and the integral ones
             np.testing.assert_allclose(ctrl, u, rtol=1e-12, atol=1e-300)
+            np.testing.assert_array_equal(self.base.data.ctrl[len(lim):], ctrl)
         assert (np.abs(ctrl) <= lim).all(), f"ctrl {ctrl} over the limits"
         self.max_speed_ratio = max(self.max_speed_ratio, float(np.max(np.abs(ctrl) / self.qd_max)))
         self.statuses[info["qp_status"]] = self.statuses.get(info["qp_status"], 0) + 1
