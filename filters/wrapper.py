@@ -37,10 +37,14 @@ from .exceptions import FilterConfigError
 __all__ = ["TankCBFSafetyFilter"]
 
 
-def _barrier_minima(points, radii, obs_pos, q, scale, q_max, q_min, D_min, xi_s):
-    """``(min h_obstacle, obstacle distance, min h_joint_limits, finite)`` of a state: the
-    arithmetic of ``filters.core._evaluate_scalar`` (the same operations in the same order), for
-    the wrapper's ``info`` (see :meth:`TankCBFSafetyFilter._evaluate`)."""
+def _barrier_minima(points, radii, obs_pos, q, scale, q_max, q_min, D_min, xi_s, p, goal_pos,
+                    xi_p):
+    """``(min h_obstacle, obstacle distance, min h_joint_limits, h_goal, finite)`` of a state:
+    the arithmetic of ``filters.core._evaluate_scalar`` and ``SafetyFilter._h_goal`` (the same
+    operations in the same order), for the wrapper's ``info`` (see
+    :meth:`TankCBFSafetyFilter._evaluate`). ``finite`` covers the obstacle and joint-limit
+    values only, as ``_evaluate_scalar``'s test does (False also when ``p`` or ``goal_pos`` is
+    not of length 3)."""
     ox, oy, oz = obs_pos[0], obs_pos[1], obs_pos[2]
     acc = 0.0
     h_obs_min = dist = math.inf
@@ -63,7 +67,11 @@ def _barrier_minima(points, radii, obs_pos, q, scale, q_max, q_min, D_min, xi_s)
         if h < h_jl_min:
             h_jl_min = h
     finite = math.isfinite(acc) and h_obs_min != math.inf and h_jl_min != math.inf
-    return h_obs_min, dist, h_jl_min, finite
+    if p.shape[0] != 3 or goal_pos.shape[0] != 3:  # not a position: filter.evaluate decides
+        return h_obs_min, dist, h_jl_min, math.nan, False
+    ex, ey, ez = p[0] - goal_pos[0], p[1] - goal_pos[1], p[2] - goal_pos[2]
+    h_goal = -xi_p * (ex * ex + ey * ey + ez * ez)
+    return h_obs_min, dist, h_jl_min, h_goal, finite
 
 
 _MINIMA = None  # _barrier_minima compiled (numba), or False without numba; by the first wrapper
@@ -80,7 +88,7 @@ def _compiled_minima():
         else:
             f8 = t.float64
             v, m2 = t.Array(f8, 1, "C"), t.Array(f8, 2, "C")
-            sig = t.Tuple((f8, f8, f8, t.boolean))(m2, v, v, v, v, v, v, f8, f8)
+            sig = t.Tuple((f8, f8, f8, f8, t.boolean))(m2, v, v, v, v, v, v, f8, f8, v, v, f8)
             _MINIMA = numba.njit(sig, cache=True, nogil=True,
                                  error_model="numpy")(_barrier_minima)
     return _MINIMA
@@ -261,23 +269,25 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _evaluate(self, state) -> tuple[dict[str, float], dict[str, bool], float, float]:
         """``self.filter.evaluate(state)``, the same values, cheaper: for the standard barriers
-        (the case of ``SafetyFilter.evaluate``'s scalar path) the minima come from one compiled
-        call (:func:`_barrier_minima`), the rest from the filter's own ``_h_goal`` and
+        (the case of ``SafetyFilter.evaluate``'s scalar path) the minima and ``h_goal`` come
+        from one compiled call (:func:`_barrier_minima`), the dicts from the filter's own
         ``_summary_dicts``. Anything else (other barriers, a non-finite value, arrays of another
         type or layout, no numba) goes to ``filter.evaluate``."""
         filt = self.filter
         obstacle = filt.barriers["obstacle"]
         jl = filt.barriers["joint_limits"]
         if _MINIMA and type(obstacle) is ObstacleBarrier and type(jl) is JointLimitBarrier:
+            cfg = filt.config
             try:
-                h_obs, dist, h_jl, finite = _MINIMA(
+                h_obs, dist, h_jl, h_goal, finite = _MINIMA(
                     state.points, state.point_radii, state.obstacle_pos, state.q, jl._scale,
-                    jl.q_max, jl.q_min, obstacle.D_min, obstacle.xi_s)
+                    jl.q_max, jl.q_min, obstacle.D_min, obstacle.xi_s, state.p, state.goal_pos,
+                    cfg.xi_p)
             except TypeError:  # another type or layout (no such compiled signature)
                 finite = False
             if finite:
-                return _summary_dicts(filt.config, dist, h_obs, h_jl, filt._h_goal(state),
-                                      filt.tank.energy, state.obstacle_radius)
+                return _summary_dicts(cfg, dist, h_obs, h_jl, h_goal, filt.tank.energy,
+                                      state.obstacle_radius)
         return filt.evaluate(state)
 
     def _add_state_info(self, info: dict[str, Any]) -> None:
