@@ -518,7 +518,7 @@ class SafetyFilter:
         spans = np.array([(-1, -1) if span is None else span for _, span in asm._slack_spans],
                          dtype=np.int64).reshape(-1, 2)
         names = tuple(name for name, _ in asm._slack_spans)
-        return (asm, lay, prm_build, prm_finish, limits, spans, names,
+        return (asm, lay, prm_build, prm_finish, limits, spans, _slack_dict(names),
                 np.array(asm._soft_row_list, dtype=np.int64),
                 np.array(asm._hard_row_list, dtype=np.int64),
                 np.empty(n), np.empty(3), np.empty(n), np.empty(8), np.empty(6 + len(names)))
@@ -540,8 +540,8 @@ class SafetyFilter:
         fx = self._fast
         if fx is None or fx[0] is not asm:
             fx = self._fast = self._fast_arrays(asm)
-        (_, lay, prm_b, prm_f, limits, spans, names, soft_rows, hard_rows, a, F_rep, jv, so,
-         fo) = fx
+        (_, lay, prm_b, prm_f, limits, spans, slack_dict, soft_rows, hard_rows, a, F_rep, jv,
+         so, fo) = fx
         build, finish = _KERNELS[0], _KERNELS[1]
         adm = self.admittance
         M, D = (adm.M, adm.D) if adm.schedule is None else adm.gains(state.t)
@@ -621,7 +621,7 @@ class SafetyFilter:
         report.__dict__.update(
             q_dot_nominal=q_nom, q_dot_ref=q_ref, q_dot_safe=q_safe, v_a=v_new,
             tank_energy=energy, tank_energy_before=T_before, tank_flow=flow,
-            slack=dict(zip(names, out[6:], strict=False)), qp_status="solved", fallback=False,
+            slack=slack_dict(out), qp_status="solved", fallback=False,
             max_residual=max_res, objective=objective, W=W, correction_norm=correction,
             intervened=correction > cfg.intervention_tol, passivity_active=passive != 0.0,
             wrench=F_tank, wrench_dropout=dropout, solve_time_s=self.last_solve_time_s,
@@ -668,6 +668,17 @@ class SafetyFilter:
             wrench_dropout=False, n_qp_failures=self.n_qp_failures)
         self.last_report.step_time_s = time.perf_counter() - t_start
         return q_safe.copy()
+
+
+def _slack_dict(names: tuple[str, ...]):
+    """``out -> {name: out[6 + i]}``: the report's ``slack`` from the finish kernel's output
+    list (:meth:`SafetyFilter._step_fast`); a dict literal for the filter's two layouts (a
+    quarter of ``dict(zip(...))``'s time), the same keys in the same order."""
+    if names == ("obstacle", "joint_limits"):
+        return lambda out: {"obstacle": out[6], "joint_limits": out[7]}
+    if names == ("obstacle", "joint_limits", "goal"):
+        return lambda out: {"obstacle": out[6], "joint_limits": out[7], "goal": out[8]}
+    return lambda out: dict(zip(names, out[6:], strict=True))
 
 
 def _summary(cfg, r, obstacle_radius, h_obs, h_jl, h_goal, T, sq):
