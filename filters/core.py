@@ -494,7 +494,8 @@ class SafetyFilter:
 
     def _fast_arrays(self, asm: QPAssembler) -> tuple:
         """The compiled kernels' arguments for the assembler ``asm`` (its arrays, the layout and
-        the parameters as arrays, scratch buffers), made once per assembler."""
+        the parameters as arrays, scratch buffers), made once per assembler (its arrays are
+        never rebound)."""
         cfg = self.config
         L = asm.layout
         n = self.n
@@ -518,7 +519,8 @@ class SafetyFilter:
         spans = np.array([(-1, -1) if span is None else span for _, span in asm._slack_spans],
                          dtype=np.int64).reshape(-1, 2)
         names = tuple(name for name, _ in asm._slack_spans)
-        return (asm, lay, prm_build, prm_finish, limits, spans, _slack_dict(names),
+        return (asm, (asm.P, asm.q, asm._A, asm._b, asm._r, asm.lb, asm.ub, asm.slack_weights),
+                lay, prm_build, prm_finish, limits, spans, _slack_dict(names),
                 np.array(asm._soft_row_list, dtype=np.int64),
                 np.array(asm._hard_row_list, dtype=np.int64),
                 np.empty(n), np.empty(3), np.empty(n), np.empty(8), np.empty(6 + len(names)))
@@ -540,8 +542,8 @@ class SafetyFilter:
         fx = self._fast
         if fx is None or fx[0] is not asm:
             fx = self._fast = self._fast_arrays(asm)
-        (_, lay, prm_b, prm_f, limits, spans, slack_dict, soft_rows, hard_rows, a, F_rep, jv,
-         so, fo) = fx
+        (_, (P, qv, A, b, r, lb, ub, sw), lay, prm_b, prm_f, limits, spans, slack_dict, soft_rows,
+         hard_rows, a, F_rep, jv, so, fo) = fx
         build, finish = _KERNELS[0], _KERNELS[1]
         adm = self.admittance
         M, D = (adm.M, adm.D) if adm.schedule is None else adm.gains(state.t)
@@ -552,7 +554,6 @@ class SafetyFilter:
         v_new = np.empty(6)
         F_own = F_adm = F_tank = np.empty(6)
         mode = _kernels.MODE_FULL
-        P, qv, A, b = asm.P, asm.q, asm._A, asm._b
         J = state.J
         while True:
             try:
@@ -579,15 +580,15 @@ class SafetyFilter:
             self._wrench_stale = False
             self._wrench_last = F_own
             dropout = False
+        W, W_raw, h_goal, h_obs_min, h_jl_min, dist, rep_on = so.tolist()[:7]
         # VariableAdmittance.integrate's state
-        rep = so[6] != 0.0
+        rep = rep_on != 0.0
         if rep:
             adm.F_rep = F_rep.copy()
         elif adm._rep_nonzero:
             adm.F_rep = np.zeros(3)
         adm._rep_nonzero = rep
         adm.v_a = v_new
-        W, W_raw, h_goal, h_obs_min, h_jl_min, dist = so[:6].tolist()
         asm._W = W  # the diagonal of P the kernel wrote (QPAssembler.set_objective)
         if self._qdd_dt is not None or not asm.bounds_written:  # else constant: written once
             asm.set_bounds(*self.bounds())
@@ -606,8 +607,8 @@ class SafetyFilter:
             prm_f[6] = dropout
             prm_f[8] = W
             try:
-                code = finish(x, A, b, asm._r, q_ref, q_nom, J, a, asm.lb, asm.ub, soft_rows,
-                              asm.slack_weights, hard_rows, spans, prm_f, v_new, q_safe, fo)
+                code = finish(x, A, b, r, q_ref, q_nom, J, a, lb, ub, soft_rows, sw, hard_rows,
+                              spans, prm_f, v_new, q_safe, fo)
             except TypeError:
                 code = _kernels.NOT_ACCEPTED
         if code != _kernels.OK:  # the answer is not used as it is: the Python path decides
