@@ -69,6 +69,12 @@ _add_reduce = np.add.reduce  # a sum without ndarray.sum's Python-level wrapper
 _min_reduce = np.minimum.reduce
 #: FilterReport fields a step's report computes on first access
 _LAZY_FIELDS = frozenset(("cbf", "violation", "cost", "obstacle_distance"))
+#: FilterReport fields a fast-path report (SafetyFilter._step_fast) fills in on first access,
+#: from the tuple ``_rest`` (in this order; ``extras`` then starts empty): the wrapper's info
+#: reads none of them. Fields with a class-level default cannot be lazy (no __getattr__ call).
+_REST_FIELDS = ("q_dot_safe", "v_a", "tank_energy", "tank_energy_before", "tank_flow",
+                "max_residual", "objective", "W", "wrench")
+_REST_LAZY = frozenset((*_REST_FIELDS, "extras"))
 
 _KERNELS = None  # filters._kernels.kernels(), loaded by the first SafetyFilter
 
@@ -138,13 +144,22 @@ class FilterReport:
     def __getattr__(self, name: str) -> Any:
         # Called only when normal lookup fails: the summary fields (cbf, violation, cost,
         # obstacle_distance) of a report made by step() are computed on first access, from
-        # copies of this step's barrier values (the wrapper's info does not read them).
+        # copies of this step's barrier values, and those of _REST_FIELDS of a fast-path report
+        # are set from the values it holds (the wrapper's info reads none of them).
         if name in _LAZY_FIELDS:
             d = self.__dict__
             args = d.get("_summary_args")  # (function, *its arguments)
             if args is not None:
                 d["cbf"], d["violation"], d["cost"], d["obstacle_distance"] = args[0](*args[1:])
                 del d["_summary_args"]
+                return d[name]
+        elif name in _REST_LAZY:  # the rest of a fast-path report: the values of its step
+            d = self.__dict__
+            rest = d.pop("_rest", None)
+            if rest is not None:
+                for key, value in zip(_REST_FIELDS, rest, strict=True):
+                    d.setdefault(key, value)
+                d.setdefault("extras", {})
                 return d[name]
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
@@ -618,16 +633,17 @@ class SafetyFilter:
         max_res, objective, flow, energy, passive, correction = out[:6]
         self.tank.energy = energy
         self._q_dot_prev = q_safe
+        # the report with what the wrapper's info reads; the summary and the rest (_REST_FIELDS)
+        # on first access (FilterReport.__getattr__)
         report = FilterReport.__new__(FilterReport)
         report.__dict__.update(
-            q_dot_nominal=q_nom, q_dot_ref=q_ref, q_dot_safe=q_safe, v_a=v_new,
-            tank_energy=energy, tank_energy_before=T_before, tank_flow=flow,
-            slack=slack_dict(out), qp_status="solved", fallback=False,
-            max_residual=max_res, objective=objective, W=W, correction_norm=correction,
+            q_dot_nominal=q_nom, q_dot_ref=q_ref, slack=slack_dict(out), qp_status="solved",
+            fallback=False, correction_norm=correction,
             intervened=correction > cfg.intervention_tol, passivity_active=passive != 0.0,
-            wrench=F_tank, wrench_dropout=dropout, solve_time_s=self.last_solve_time_s,
-            step_time_s=0.0, n_qp_failures=self.n_qp_failures, wrench_stale=self._wrench_stale,
-            wrench_overload=W_raw > cfg.W_max, extras={}, _summary_args=summary)
+            wrench_dropout=dropout, solve_time_s=self.last_solve_time_s, step_time_s=0.0,
+            n_qp_failures=self.n_qp_failures, wrench_stale=self._wrench_stale,
+            wrench_overload=W_raw > cfg.W_max, _summary_args=summary,
+            _rest=(q_safe, v_new, energy, T_before, flow, max_res, objective, W, F_tank))
         self.last_report = report
         report.step_time_s = time.perf_counter() - t_start
         return q_safe.copy()
