@@ -723,15 +723,13 @@ def _summary(cfg, r, obstacle_radius, h_obs, h_jl, h_goal, T, sq):
 def _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, obstacle_radius):
     cbf = {"obstacle": h_obs_min, "joint_limits": h_jl_min, "goal": h_goal,
            "tank": T - cfg.eps}
-    violation = {
-        "obstacle": dist < cfg.D_min,
-        "collision": dist < float(obstacle_radius),
-        # h_i < 0 exactly when q_i is outside [q-_i, q+_i]
-        "joint_limits": h_jl_min < 0.0,
-        "tank": T < cfg.eps - 1e-9,
-    }
-    cost = 1.0 if (violation["obstacle"] or violation["collision"]
-                   or violation["joint_limits"] or violation["tank"]) else 0.0
+    v_obstacle = dist < cfg.D_min
+    v_collision = dist < float(obstacle_radius)
+    v_joint_limits = h_jl_min < 0.0  # h_i < 0 exactly when q_i is outside [q-_i, q+_i]
+    v_tank = T < cfg.eps - 1e-9
+    violation = {"obstacle": v_obstacle, "collision": v_collision,
+                 "joint_limits": v_joint_limits, "tank": v_tank}
+    cost = 1.0 if (v_obstacle or v_collision or v_joint_limits or v_tank) else 0.0
     return cbf, violation, cost, dist
 
 

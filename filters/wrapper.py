@@ -212,7 +212,7 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # the keys in the order of _add_state_info and then the report's; "cost" stays where
         # the environment put it (item assignments: cheaper than dict.update with keywords)
         env_cost = float(info.get("cost", 0.0))
-        info["tank_energy"] = filt.tank_energy
+        info["tank_energy"] = filt.tank.energy  # the property, without its call
         info["cbf"] = cbf
         info["violation"] = violation
         info["cost"] = max(env_cost, cost)
@@ -238,7 +238,9 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if self.timing:
             info["solve_time_s"] = report.solve_time_s
             info["step_time_s"] = report.step_time_s
-        return self._observation(obs), reward, terminated, truncated, info
+        if self.include_tank_in_obs:
+            obs = self._observation(obs)
+        return obs, reward, terminated, truncated, info
 
     # ------------------------------------------------------------------ helpers
     @property
