@@ -72,7 +72,7 @@ def _nanmin(m, v):
 
 def _build_step(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos,
                 wrench, F_adm, F_tank, v_a, M, D, jl, prm, lay, mode, P, qv, A, b,
-                q_ref, v_new, F_own, a, F_rep, jv, out):
+                q_ref, v_new, F_own, work):
     """One step's QP written into the assembler's arrays (see the module docstring).
 
     Inputs: the state's arrays; ``F_adm, F_tank`` (6,) used in modes 1, 2; ``v_a`` (6,) the
@@ -83,10 +83,14 @@ def _build_step(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel
     ``b[:m]`` (``G, h``), and the outputs ``q_ref`` (n,), ``v_new`` (6,) (the integrated
     admittance, before the anti-wind-up), ``F_own`` (6,) (mode 0: a copy of the wrench),
     ``a = dt J^T F_tank`` (n,), ``F_rep`` (3,), ``jv`` (n,) and ``out = [W, W_raw, h_goal,
-    min h_obstacle, min h_joint_limits, obstacle_distance, repulsion on (0/1)]``.
+    min h_obstacle, min h_joint_limits, obstacle_distance, repulsion on (0/1), unused]``, the
+    four in this order in ``work`` (2 n + 11,) (one argument: each costs the call ~50 ns).
     Returns :data:`OK` or a code (then the filter's state must not be committed).
     """
     n = jl.shape[1]
+    if work.shape[0] != 2 * n + 11:
+        return BAD_STATE
+    a, F_rep, jv, out = work[:n], work[n:n + 3], work[n + 3:2 * n + 3], work[2 * n + 3:]
     dt = prm[0]
     # --- SafetyFilter.step's checks of q_dot_nominal, then _check_state (detect only)
     if q_nom.shape[0] != n:
@@ -555,7 +559,7 @@ def kernels():
         g["_inverse_apply"] = numba.njit(b1(m2, v, f8, v), **jit)(_inverse_apply)
         build = numba.njit(
             i8(f8, f8, v, v, v, m2, m2, m3, v, v, v, v, v, v, v, v, v, v, m2, v, iv, i8,
-               m2, v, m2, v, v, v, v, v, v, v, v), **jit)(_build_step)
+               m2, v, m2, v, v, v, v, v), **jit)(_build_step)
         finish = numba.njit(
             i8(v, m2, v, v, v, v, m2, v, v, v, iv, v, iv, im, v, v, v, v), **jit)(_finish_step)
         daqp = numba.njit(b1(m2, v, v, v, iv, m2, v, v), **jit)(_daqp_inputs)

@@ -538,7 +538,7 @@ class SafetyFilter:
                 lay, prm_build, prm_finish, limits, spans, _slack_dict(names),
                 np.array(asm._soft_row_list, dtype=np.int64),
                 np.array(asm._hard_row_list, dtype=np.int64),
-                np.empty(n), np.empty(3), np.empty(n), np.empty(8), np.empty(6 + len(names)))
+                *_build_scratch(n), np.empty(6 + len(names)))
 
     def _step_fast(self, state, q_nom, t_start) -> np.ndarray | None:
         """:meth:`step` for the standard barriers through the compiled kernels
@@ -558,7 +558,7 @@ class SafetyFilter:
         if fx is None or fx[0] is not asm:
             fx = self._fast = self._fast_arrays(asm)
         (_, (P, qv, A, b, r, lb, ub, sw), lay, prm_b, prm_f, limits, spans, slack_dict, soft_rows,
-         hard_rows, a, F_rep, jv, so, fo) = fx
+         hard_rows, work, a, F_rep, jv, so, fo) = fx
         build, finish = _KERNELS[0], _KERNELS[1]
         adm = self.admittance
         M, D = (adm.M, adm.D) if adm.schedule is None else adm.gains(state.t)
@@ -576,7 +576,7 @@ class SafetyFilter:
                              state.point_jacobians, state.point_radii, state.obstacle_pos,
                              state.obstacle_vel, state.goal_pos, state.wrench, F_adm, F_tank,
                              adm.v_a, M, D, limits, prm_b, lay, mode, P, qv, A, b, q_ref, v_new,
-                             F_own, a, F_rep, jv, so)
+                             F_own, work)
             except TypeError:  # another type or layout (no such compiled signature)
                 if mode != _kernels.MODE_FULL:
                     raise  # the same arrays passed the first call
@@ -685,6 +685,13 @@ class SafetyFilter:
             wrench_dropout=False, n_qp_failures=self.n_qp_failures)
         self.last_report.step_time_s = time.perf_counter() - t_start
         return q_safe.copy()
+
+
+def _build_scratch(n: int) -> tuple[np.ndarray, ...]:
+    """``(work, a, F_rep, jv, out)``: the build kernel's scratch ``work`` (2 n + 11,) and its
+    views ``a`` (n,), ``F_rep`` (3,), ``jv`` (n,), ``out`` (8,) (``_kernels._build_step``)."""
+    work = np.empty(2 * n + 11)
+    return work, work[:n], work[n:n + 3], work[n + 3:2 * n + 3], work[2 * n + 3:]
 
 
 def _slack_dict(names: tuple[str, ...]):
