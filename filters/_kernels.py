@@ -59,6 +59,7 @@ BUILD_PARAMS = ("dt", "xi_s", "D_min", "alpha_obstacle", "alpha_joint_limits", "
 #: names of the entries of _finish_step's ``prm`` (float64) in order
 FINISH_PARAMS = ("residual_tol", "use_tank", "eps", "T", "T_max", "anti_windup", "dropout",
                  "slack_weight_sum", "W")
+_N_FINISH = len(FINISH_PARAMS)
 
 _D_FLOOR = 1e-3  # filters.admittance.D_FLOOR
 
@@ -289,20 +290,22 @@ def _inverse_apply(J, v, threshold, out):
     return True
 
 
-def _finish_step(x, A, b, r, q_ref, q_nom, J, a, lb, ub, soft_rows, sw, hard_rows, spans, prm,
-                 v_new, q_safe, out):
+def _finish_step(x, A, b, r, q_ref, q_nom, J, a, lb, ub, rows, sw, spans, pf, v_new, q_safe):
     """Check the solver's answer ``x`` and apply it (see the module docstring).
 
     ``A, b`` (m + 2 nx, nx), (m + 2 nx,): the assembler's stacked ``[G; -I; I] x <= [h; -lb;
-    ub]``; ``r``: scratch (m + 2 nx,); ``soft_rows`` (n_s,): the row of each slack column, ``sw``
-    (n_s,) their weights; ``hard_rows``: rows without slack; ``spans`` (families, 2): the slack
-    entries ``x[start:stop]`` of each family, ``start < 0`` for a hard family; ``prm``:
-    :data:`FINISH_PARAMS`. On :data:`OK`, ``q_safe`` (n,) is the command, ``v_new`` (6,) is
-    clamped (anti-wind-up) and ``out = [max_residual, objective, tank flow credited, T(k+1),
-    passivity active (0/1), ||q_safe - q_nom||, slack max of each family...]``. Returns
-    :data:`NOT_ACCEPTED` without writing ``v_new`` if the answer is not used (the Python path
-    then finds the status).
+    ub]``; ``r``: scratch (m + 2 nx,); ``rows``: ``soft_rows`` (n_s,), the row of each slack
+    column, then ``hard_rows``, the rows without slack; ``sw`` (n_s,) the slack weights;
+    ``spans`` (families, 2): the slack entries ``x[start:stop]`` of each family, ``start < 0``
+    for a hard family; ``pf``: ``prm`` (:data:`FINISH_PARAMS`) then ``out`` (one argument for
+    each pair: each costs the call ~50 ns). On :data:`OK`, ``q_safe`` (n,) is the command,
+    ``v_new`` (6,) is clamped (anti-wind-up) and ``out = [max_residual, objective, tank flow
+    credited, T(k+1), passivity active (0/1), ||q_safe - q_nom||, slack max of each
+    family...]``. Returns :data:`NOT_ACCEPTED` without writing ``v_new`` if the answer is not
+    used (the Python path then finds the status).
     """
+    prm, out = pf[:_N_FINISH], pf[_N_FINISH:]
+    soft_rows, hard_rows = rows[:sw.shape[0]], rows[sw.shape[0]:]
     n = q_nom.shape[0]
     nx = A.shape[1]
     tol, W = prm[0], prm[8]
@@ -561,7 +564,7 @@ def kernels():
             i8(f8, f8, v, v, v, m2, m2, m3, v, v, v, v, v, v, v, v, v, v, m2, v, iv, i8,
                m2, v, m2, v, v, v, v, v), **jit)(_build_step)
         finish = numba.njit(
-            i8(v, m2, v, v, v, v, m2, v, v, v, iv, v, iv, im, v, v, v, v), **jit)(_finish_step)
+            i8(v, m2, v, v, v, v, m2, v, v, v, iv, v, im, v, v, v), **jit)(_finish_step)
         daqp = numba.njit(b1(m2, v, v, v, iv, m2, v, v), **jit)(_daqp_inputs)
         reduce = numba.njit(t.UniTuple(i8, 2)(m2, v, m2, v, v, v, iv, v, v, v, v, v, v, iv, iv),
                             **jit)(_piqp_reduce)

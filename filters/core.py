@@ -529,16 +529,18 @@ class SafetyFilter:
                   "eps": cfg.eps, "T": math.nan, "T_max": self.tank.T_max,
                   "anti_windup": float(cfg.anti_windup), "dropout": 0.0,
                   "slack_weight_sum": asm.slack_weight_sum, "W": math.nan}
-        prm_finish = np.array([values[k] for k in _kernels.FINISH_PARAMS])
+        n_prm = len(_kernels.FINISH_PARAMS)
+        pf = np.empty(n_prm + 6 + len(asm._slack_spans))  # prm then out (_kernels._finish_step)
+        prm_finish, fo = pf[:n_prm], pf[n_prm:]
+        prm_finish[:] = [values[k] for k in _kernels.FINISH_PARAMS]
         limits = np.array([jl.q_min, jl.q_max, jl._scale])
         spans = np.array([(-1, -1) if span is None else span for _, span in asm._slack_spans],
                          dtype=np.int64).reshape(-1, 2)
         names = tuple(name for name, _ in asm._slack_spans)
         return (asm, (asm.P, asm.q, asm._A, asm._b, asm._r, asm.lb, asm.ub, asm.slack_weights),
-                lay, prm_build, prm_finish, limits, spans, _slack_dict(names),
-                np.array(asm._soft_row_list, dtype=np.int64),
-                np.array(asm._hard_row_list, dtype=np.int64),
-                *_build_scratch(n), np.empty(6 + len(names)))
+                lay, prm_build, pf, prm_finish, limits, spans, _slack_dict(names),
+                np.array(asm._soft_row_list + asm._hard_row_list, dtype=np.int64),
+                *_build_scratch(n), fo)
 
     def _step_fast(self, state, q_nom, t_start) -> np.ndarray | None:
         """:meth:`step` for the standard barriers through the compiled kernels
@@ -557,8 +559,8 @@ class SafetyFilter:
         fx = self._fast
         if fx is None or fx[0] is not asm:
             fx = self._fast = self._fast_arrays(asm)
-        (_, (P, qv, A, b, r, lb, ub, sw), lay, prm_b, prm_f, limits, spans, slack_dict, soft_rows,
-         hard_rows, work, a, F_rep, jv, so, fo) = fx
+        (_, (P, qv, A, b, r, lb, ub, sw), lay, prm_b, pf, prm_f, limits, spans, slack_dict, rows,
+         work, a, F_rep, jv, so, fo) = fx
         build, finish = _KERNELS[0], _KERNELS[1]
         adm = self.admittance
         M, D = (adm.M, adm.D) if adm.schedule is None else adm.gains(state.t)
@@ -622,8 +624,8 @@ class SafetyFilter:
             prm_f[6] = dropout
             prm_f[8] = W
             try:
-                code = finish(x, A, b, r, q_ref, q_nom, J, a, lb, ub, soft_rows, sw, hard_rows,
-                              spans, prm_f, v_new, q_safe, fo)
+                code = finish(x, A, b, r, q_ref, q_nom, J, a, lb, ub, rows, sw, spans, pf, v_new,
+                              q_safe)
             except TypeError:
                 code = _kernels.NOT_ACCEPTED
         if code != _kernels.OK:  # the answer is not used as it is: the Python path decides
