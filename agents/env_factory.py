@@ -16,7 +16,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,12 +42,13 @@ ENV_ID = "CollabUR10e-v0"
 #:   inside.
 #: * ``K_rep = 0``: no repulsive potential, so a safe command with nobody touching the tool passes
 #:   unchanged (the filter intervenes only when it must; the CBF does the avoiding).
-#: * hard joint-limit rows (``slack_weight_joint_limits = inf``): with the default weight (1e6) a
-#:   policy pressing at a limit gets through by about 1e-6 rad, which counts as a violation.
+#:
+#: Joint-limit rows stay soft (weight 1e6): a policy pressing at a limit then gets through by about
+#: 1e-6 rad, which counts as a violation, but hard rows measured worse (RESULTS.md): where a limit
+#: and the obstacle conflict, the obstacle's rows gave way entirely.
 RL_FILTER_CONFIG: dict[str, Any] = {
     "D_margin": 0.05,
     "K_rep": 0.0,
-    "slack_weight_joint_limits": math.inf,
     "q_min": [-6.283185307179586, -3.141592653589793, -3.141592653589793, -6.283185307179586,
               -6.283185307179586, -6.283185307179586],
     "q_max": [6.283185307179586, 0.0, 3.141592653589793, 6.283185307179586, 6.283185307179586,

@@ -265,7 +265,7 @@ def test_env_config_builds_the_filter_from_its_fields():
     preset = make_env(EnvConfig(), monitor=False).env.filter.config
     assert preset.D_margin == RL_FILTER_CONFIG["D_margin"]
     assert preset.q_min[1] == -np.pi and preset.q_max[1] == 0.0  # upper arm above horizontal
-    assert preset.K_rep == 0.0 and preset.slack_weight_joint_limits == np.inf
+    assert preset.K_rep == 0.0 and preset.slack_weight_joint_limits == 1e6
     assert make_env(EnvConfig(filter_config={}), monitor=False).env.filter.config.D_margin == 0.0
     with pytest.raises(FilterConfigError, match="D_min"):
         make_env(EnvConfig(filter_config={"D_min": -1.0}), monitor=False)
