@@ -36,6 +36,8 @@ import math
 
 import numpy as np
 
+from .tank import A_NEGLIGIBLE  # a module global: a compile-time constant for numba
+
 __all__ = ["kernels", "BUILD_PARAMS", "FINISH_PARAMS"]
 
 # _build_step return codes
@@ -176,6 +178,13 @@ def _build_step(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel
         for i in range(6):
             s += F_tank[i] * J[i, j]
         a[j] = dt * s
+    nrm = 0.0
+    for j in range(n):
+        nrm += a[j] * a[j]
+    nrm = math.sqrt(nrm)
+    if not nrm > A_NEGLIGIBLE:  # EnergyTank.power_coefficients: numerical noise counts as 0
+        for j in range(n):
+            a[j] = 0.0
     # --- QPAssembler.set_objective
     c = -2.0 * W
     for j in range(n):
@@ -224,11 +233,7 @@ def _build_step(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel
     row = lay[1]
     if row >= 0:
         rhs = prm[13] - prm[14]
-        nrm = 0.0
-        for j in range(n):
-            nrm += a[j] * a[j]
-        nrm = math.sqrt(nrm)
-        if nrm > 1e-12:
+        if nrm > A_NEGLIGIBLE:
             for j in range(n):
                 A[row, j] = -(a[j] / nrm)
             b[row] = rhs / nrm

@@ -61,7 +61,7 @@ from .barriers import GoalBarrier, JointLimitBarrier, ObstacleBarrier
 from .config import FilterConfig
 from .exceptions import FilterInputError
 from .qp import QPAssembler, QPLayout, make_backend, objective_value
-from .tank import EnergyTank
+from .tank import A_NEGLIGIBLE, EnergyTank
 
 __all__ = ["FilterReport", "SafetyFilter"]
 
@@ -377,11 +377,12 @@ class SafetyFilter:
         if L.passivity is not None:
             # The row scaled to a unit normal (the same half-space): raw, its coefficients are
             # often ~1e-9 J s/rad, and at T = eps (rhs 0) the default interior-point solver then
-            # fails. A negligible row (|a| <= 1e-12: |a . q_dot| < 1e-11 J) is written as inactive;
-            # step() enforces the unscaled row exactly on the answer in any case.
+            # fails. A negligible row (a = 0: EnergyTank.power_coefficients zeroes ||a|| <=
+            # A_NEGLIGIBLE) is written as inactive; step() enforces the unscaled row exactly on
+            # the answer in any case.
             a_row = a if a is not None else np.zeros(self.n)
             norm = math.sqrt(float(a_row @ a_row))
-            if norm > 1e-12:
+            if norm > A_NEGLIGIBLE:
                 asm.set_passivity(a_row / norm, self.tank.rhs() / norm)
             else:
                 asm.set_passivity(np.zeros(self.n), max(self.tank.rhs(), 1.0))

@@ -17,9 +17,15 @@ so the value may drop below ``eps`` and below 0: the energy a non-passive contro
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-__all__ = ["EnergyTank"]
+__all__ = ["A_NEGLIGIBLE", "EnergyTank"]
+
+#: ``||dt J^T F_e||`` [J s/rad] at or below which a wrench's power counts as zero (|a . q_dot| <
+#: 1e-11 J at the UR10e's speeds; a real F/T sensor resolves ~0.01 N, i.e. ||a|| ~ 1e-5)
+A_NEGLIGIBLE = 1e-12
 
 
 class EnergyTank:
@@ -37,8 +43,17 @@ class EnergyTank:
 
     @staticmethod
     def power_coefficients(F_e: np.ndarray, J: np.ndarray, dt: float) -> np.ndarray:
-        """``a = dt J^T F_e`` (n,) [J s/rad]: one step puts ``a . q_dot`` into the tank [J]."""
-        return dt * (F_e @ J)
+        """``a = dt J^T F_e`` (n,) [J s/rad]: one step puts ``a . q_dot`` into the tank [J].
+
+        ``a = 0`` when ``||a|| <= A_NEGLIGIBLE``: a wrench at the level of numerical noise (the
+        F/T compensation leaves ~1e-14 N in free motion) carries no power, for the passivity row,
+        the repair of the answer and the tank alike. Otherwise, with the tank exactly at its floor,
+        a flow of -1e-20 J would scale the command to zero and stop the robot in free motion.
+        """
+        a = dt * (F_e @ J)
+        if not math.sqrt(float(a @ a)) > A_NEGLIGIBLE:
+            a[:] = 0.0
+        return a
 
     def rhs(self) -> float:
         """Right-hand side ``T(k) - eps`` [J] of the row ``-a . q_dot <= T(k) - eps``."""

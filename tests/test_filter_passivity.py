@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from test_filter_kinematics import DT, WIDE, cartesian_state
 
 from filters import FilterConfig, SafetyFilter, SinusoidalGains
@@ -60,3 +61,25 @@ def test_with_the_tank_the_same_controller_is_passive():
     # what the human received is bounded by the tank's initial energy (first-order discrete
     # integration of the spring energy: a small margin)
     assert E_human.max() <= E0 + cfg.T0 - cfg.eps + 0.05
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_noise_level_wrench_at_the_floor_does_not_stop_the_robot(fast):
+    # The tank exactly at eps, free motion, and the F/T compensation's numerical residue
+    # (~1e-14 N) as the wrench: its power counts as zero (EnergyTank.power_coefficients), so a
+    # safe command passes unchanged. Before, a flow of -1e-20 J made the repair scale it to 0.
+
+    f = SafetyFilter(FilterConfig(**WIDE, K_rep=0.0, T0=0.1, eps=0.1))
+    noise = np.array([3e-14, -2e-14, 1e-14, 0.0, 0.0, 0.0])
+    s = cartesian_state(np.zeros(6), wrench=noise)
+    if not fast:  # the Python path (a non-contiguous wrench is not a kernel input)
+        s.wrench = np.repeat(noise, 2)[::2]
+    u_nom = np.array([-0.3, 0.2, 0.1, 0.0, 0.0, 0.0])  # noise . u_nom < 0: the tank would drain
+    assert float(noise[:3] @ u_nom[:3]) < 0.0
+    u = f.step(s, u_nom)
+    np.testing.assert_allclose(u, u_nom, rtol=0, atol=1e-12)  # (the admittance moves 1e-16)
+    assert f.tank_energy == 0.1 and not f.last_report.passivity_active  # no flow credited
+    # a real (if small) pull still counts: 1e-3 N against the motion, at the floor, stops it
+    s.wrench = np.array([1e-3, -1e-3, 0.0, 0.0, 0.0, 0.0])
+    u = f.step(s, u_nom)
+    assert float(s.wrench[:3] @ u[:3]) >= -1e-15 and f.tank_energy >= 0.1 - 1e-15
