@@ -373,10 +373,25 @@ def _finish_step(x, A, b, r, q_ref, q_nom, J, a, lb, ub, rows, sw, spans, pf, v_
         for i in range(n):
             flow += a[i] * q_safe[i]
         known = True
-        if flow < -rhs:
-            f = rhs / -flow
+        if flow < -rhs:  # core._repair_passivity: onto the row, or scaled towards 0
+            aa = 0.0
             for i in range(n):
-                q_safe[i] *= f
+                aa += a[i] * a[i]
+            c = ((-rhs - flow) + 1e-15) / aa
+            flow1 = 0.0
+            for i in range(n):
+                v = q_safe[i] + c * a[i]
+                v = v if v >= lb[i] else lb[i]
+                v = v if v <= ub[i] else ub[i]
+                r[i] = v  # r: scratch, free after the check above
+                flow1 += a[i] * v
+            if flow1 >= -rhs:
+                for i in range(n):
+                    q_safe[i] = r[i]
+            else:
+                f = rhs / -flow
+                for i in range(n):
+                    q_safe[i] *= f
             known = False
         any_a = False
         for i in range(n):

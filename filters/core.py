@@ -8,7 +8,8 @@ One step (DESIGN.md section 5, docs/ARCHITECTURE.md "Timing of one step"):
    objective and the bounds into the preallocated QP (:mod:`filters.qp`);
 4. solve with the configured backend; check the answer (finite, residuals <= ``residual_tol``)
    whatever the solver says; clip it into the bounds and, if the hard passivity row is violated
-   within tolerance, scale the command towards 0 until it holds exactly (0 is feasible for both);
+   within tolerance, move the command onto the row (or, if that leaves the bounds, scale it towards
+   0, which is feasible for both);
    if the check fails: zero velocity (keeps T and every bound) and the fault is reported;
 5. anti-wind-up of the admittance (:mod:`filters.admittance`);
 6. tank update ``T(k+1) = min(T(k) + dt F_e^T J q_dot_safe, T_max)``.
@@ -472,8 +473,8 @@ class SafetyFilter:
                 # q_safe *up* (rhs / -flow > 1) past the speed bounds
                 rhs = max(T_before - cfg.eps, 0.0)
                 flow = flow_safe = float(a @ q_safe)
-                if flow < -rhs:  # within residual_tol: scale towards 0, which satisfies the row
-                    q_safe *= rhs / -flow
+                if flow < -rhs:  # within residual_tol: the repair (_repair_passivity)
+                    q_safe = _repair_passivity(q_safe, a, flow, rhs, asm.lb_q, asm.ub_q)
                     flow_safe = None  # a . q_safe changed
                 passivity_active = flow <= -rhs + cfg.residual_tol and bool(a.any())
             fallback = False
@@ -706,6 +707,32 @@ def _slack_dict(names: tuple[str, ...]):
     if names == ("obstacle", "joint_limits", "goal"):
         return lambda out: {"obstacle": out[6], "joint_limits": out[7], "goal": out[8]}
     return lambda out: dict(zip(names, out[6:], strict=True))
+
+
+def _repair_passivity(q, a, flow, rhs, lb, ub):
+    """An answer whose flow ``a . q`` misses the passivity row ``a . q >= -rhs`` by the solver's
+    tolerance, moved onto the row: the smallest change, ``q + c a`` with ``c = (-rhs - flow +
+    1e-15 J) / ||a||^2`` (rounding-level for a solver's tolerance; the 1e-15 J puts it on the
+    safe side of the rounding), clipped into the bounds, if the row then holds; else scaled
+    towards 0 (``q rhs / -flow``: 0 satisfies both). Scaling alone turns a flow of -1e-17 J at
+    ``rhs = 0`` (the tank exactly at its floor) into a dead stop. (The same arithmetic, in the
+    same order, in ``_kernels._finish_step``.)"""
+    al = a.tolist()
+    aa = 0.0
+    for v in al:
+        aa += v * v
+    c = ((-rhs - flow) + 1e-15) / aa
+    q1 = []
+    flow1 = 0.0
+    for qi, ai, lo, hi in zip(q.tolist(), al, lb.tolist(), ub.tolist(), strict=True):
+        v = qi + c * ai
+        v = v if v >= lo else lo
+        v = v if v <= hi else hi
+        q1.append(v)
+        flow1 += ai * v
+    if flow1 >= -rhs:
+        return np.array(q1)
+    return q * (rhs / -flow)
 
 
 def _summary(cfg, r, obstacle_radius, h_obs, h_jl, h_goal, T, sq):

@@ -83,3 +83,24 @@ def test_noise_level_wrench_at_the_floor_does_not_stop_the_robot(fast):
     s.wrench = np.array([1e-3, -1e-3, 0.0, 0.0, 0.0, 0.0])
     u = f.step(s, u_nom)
     assert float(s.wrench[:3] @ u[:3]) >= -1e-15 and f.tank_energy >= 0.1 - 1e-15
+
+
+def test_passivity_repair_moves_onto_the_row_not_to_a_stop():
+    # an answer that misses a . q >= -rhs by a solver's tolerance, at rhs = 0 (the tank exactly at
+    # its floor): moved onto the row by a rounding-level change, not scaled to zero
+    from filters.core import _repair_passivity
+
+    a = np.array([1e-3, -2e-3, 5e-4, 0.0, 1e-4, 0.0])
+    q = np.array([0.3, 0.2, -0.1, 0.5, 0.0, 0.1])
+    flow = float(a @ q)
+    assert flow < 0.0
+    lb, ub = -np.full(6, 2.0), np.full(6, 2.0)
+    q_tol = q - (1e-13 + flow) / float(a @ a) * a  # the same answer, 1e-13 J short of the row
+    f = float(a @ q_tol)
+    assert -2e-13 < f < 0.0
+    out = _repair_passivity(q_tol, a, f, 0.0, lb, ub)
+    assert float(a @ out) >= 0.0 and np.abs(out - q_tol).max() < 1e-9
+    # far from the row and against a bound: the projection leaves the box, so scaled towards 0
+    q_far = np.array([2.0, 2.0, 0.0, 0.0, 0.0, 0.0])  # a . q = -2e-3 J
+    out = _repair_passivity(q_far, a, float(a @ q_far), 1e-3, lb, ub)
+    assert np.allclose(out, q_far * 0.5) and float(a @ out) >= -1e-3 - 1e-18
