@@ -559,8 +559,46 @@ def _piqp_expand(xr, nr, cols, G, h, slack_col, x):
 _KERNELS = None
 
 
+def _barrier_minima(points, radii, obs_pos, q, scale, q_max, q_min, D_min, xi_s, p, goal_pos,
+                    xi_p):
+    """``(min h_obstacle, obstacle distance, min h_joint_limits, h_goal, finite)`` of a state:
+    the arithmetic of ``filters.core._evaluate_scalar`` and ``SafetyFilter._h_goal`` (the same
+    operations in the same order), for :meth:`filters.core.SafetyFilter.evaluate` (the
+    wrapper's ``info`` of every new state). ``finite`` covers the obstacle and joint-limit
+    values only, as ``_evaluate_scalar``'s test does (False also when ``p`` or ``goal_pos`` is
+    not of length 3)."""
+    ox, oy, oz = obs_pos[0], obs_pos[1], obs_pos[2]
+    acc = 0.0
+    h_obs_min = dist = math.inf
+    for i in range(points.shape[0]):
+        dx, dy, dz = points[i, 0] - ox, points[i, 1] - oy, points[i, 2] - oz
+        sq = dx * dx + dy * dy + dz * dz
+        r = radii[i]
+        rr = r + D_min
+        h = xi_s * (sq - rr * rr)
+        d = math.sqrt(sq) - r if sq >= 0.0 else math.nan
+        acc += h + d
+        if h < h_obs_min:
+            h_obs_min = h
+        if d < dist:
+            dist = d
+    h_jl_min = math.inf
+    for i in range(q.shape[0]):
+        h = scale[i] * (q_max[i] - q[i]) * (q[i] - q_min[i])
+        acc += h
+        if h < h_jl_min:
+            h_jl_min = h
+    finite = math.isfinite(acc) and h_obs_min != math.inf and h_jl_min != math.inf
+    if p.shape[0] != 3 or goal_pos.shape[0] != 3:  # not a position: filter.evaluate decides
+        return h_obs_min, dist, h_jl_min, math.nan, False
+    ex, ey, ez = p[0] - goal_pos[0], p[1] - goal_pos[1], p[2] - goal_pos[2]
+    h_goal = -xi_p * (ex * ex + ey * ey + ez * ez)
+    return h_obs_min, dist, h_jl_min, h_goal, finite
+
+
 def kernels():
-    """The compiled ``(_build_step, _finish_step, _daqp_inputs, _piqp_reduce, _piqp_expand)``,
+    """The compiled ``(_build_step, _finish_step, _daqp_inputs, _piqp_reduce, _piqp_expand,
+    _barrier_minima)``,
     made on the first call: loaded from numba's on-disk cache, or compiled (seconds) the first
     time after an install or an edit of this file."""
     global _KERNELS
@@ -589,5 +627,7 @@ def kernels():
         reduce = numba.njit(t.UniTuple(i8, 2)(m2, v, m2, v, v, v, iv, v, v, v, v, v, v, iv, iv),
                             **jit)(_piqp_reduce)
         expand = numba.njit(t.none(v, i8, iv, m2, v, iv, v), **jit)(_piqp_expand)
-        _KERNELS = (build, finish, daqp, reduce, expand)
+        minima = numba.njit(t.Tuple((f8, f8, f8, f8, b1))(m2, v, v, v, v, v, v, f8, f8, v, v, f8),
+                            **jit)(_barrier_minima)
+        _KERNELS = (build, finish, daqp, reduce, expand, minima)
     return _KERNELS

@@ -328,7 +328,21 @@ class SafetyFilter:
         obstacle = self.barriers["obstacle"]
         jl = self.barriers["joint_limits"]
         if type(obstacle) is ObstacleBarrier and type(jl) is JointLimitBarrier:
-            out = _evaluate_scalar(self.config, obstacle, jl, state, self._h_goal(state),
+            # the minima and h_goal in one compiled call (_kernels._barrier_minima: the
+            # operations of _evaluate_scalar and _h_goal in the same order, so the same values);
+            # arrays of another type or layout, or a non-finite value: the Python paths below
+            cfg = self.config
+            try:
+                h_obs, dist, h_jl, h_goal, finite = _KERNELS[5](
+                    state.points, state.point_radii, state.obstacle_pos, state.q, jl._scale,
+                    jl.q_max, jl.q_min, obstacle.D_min, obstacle.xi_s, state.p, state.goal_pos,
+                    cfg.xi_p)
+            except TypeError:  # no such compiled signature
+                finite = False
+            if finite:
+                return _summary_dicts(cfg, dist, h_obs, h_jl, h_goal, self.tank.energy,
+                                      state.obstacle_radius)
+            out = _evaluate_scalar(cfg, obstacle, jl, state, self._h_goal(state),
                                    self.tank.energy)
             if out is not None:
                 return out

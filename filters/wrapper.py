@@ -29,69 +29,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .barriers import JointLimitBarrier, ObstacleBarrier
 from .config import FilterConfig
-from .core import SafetyFilter, _summary_dicts
+from .core import SafetyFilter
 from .exceptions import FilterConfigError
 
 __all__ = ["TankCBFSafetyFilter"]
-
-
-def _barrier_minima(points, radii, obs_pos, q, scale, q_max, q_min, D_min, xi_s, p, goal_pos,
-                    xi_p):
-    """``(min h_obstacle, obstacle distance, min h_joint_limits, h_goal, finite)`` of a state:
-    the arithmetic of ``filters.core._evaluate_scalar`` and ``SafetyFilter._h_goal`` (the same
-    operations in the same order), for the wrapper's ``info`` (see
-    :meth:`TankCBFSafetyFilter._evaluate`). ``finite`` covers the obstacle and joint-limit
-    values only, as ``_evaluate_scalar``'s test does (False also when ``p`` or ``goal_pos`` is
-    not of length 3)."""
-    ox, oy, oz = obs_pos[0], obs_pos[1], obs_pos[2]
-    acc = 0.0
-    h_obs_min = dist = math.inf
-    for i in range(points.shape[0]):
-        dx, dy, dz = points[i, 0] - ox, points[i, 1] - oy, points[i, 2] - oz
-        sq = dx * dx + dy * dy + dz * dz
-        r = radii[i]
-        rr = r + D_min
-        h = xi_s * (sq - rr * rr)
-        d = math.sqrt(sq) - r if sq >= 0.0 else math.nan
-        acc += h + d
-        if h < h_obs_min:
-            h_obs_min = h
-        if d < dist:
-            dist = d
-    h_jl_min = math.inf
-    for i in range(q.shape[0]):
-        h = scale[i] * (q_max[i] - q[i]) * (q[i] - q_min[i])
-        acc += h
-        if h < h_jl_min:
-            h_jl_min = h
-    finite = math.isfinite(acc) and h_obs_min != math.inf and h_jl_min != math.inf
-    if p.shape[0] != 3 or goal_pos.shape[0] != 3:  # not a position: filter.evaluate decides
-        return h_obs_min, dist, h_jl_min, math.nan, False
-    ex, ey, ez = p[0] - goal_pos[0], p[1] - goal_pos[1], p[2] - goal_pos[2]
-    h_goal = -xi_p * (ex * ex + ey * ey + ez * ez)
-    return h_obs_min, dist, h_jl_min, h_goal, finite
-
-
-_MINIMA = None  # _barrier_minima compiled (numba), or False without numba; by the first wrapper
-
-
-def _compiled_minima():
-    global _MINIMA
-    if _MINIMA is None:
-        try:
-            import numba
-            from numba import types as t
-        except ImportError:  # pragma: no cover - numba is a dependency
-            _MINIMA = False
-        else:
-            f8 = t.float64
-            v, m2 = t.Array(f8, 1, "C"), t.Array(f8, 2, "C")
-            sig = t.Tuple((f8, f8, f8, f8, t.boolean))(m2, v, v, v, v, v, v, f8, f8, v, v, f8)
-            _MINIMA = numba.njit(sig, cache=True, nogil=True,
-                                 error_model="numpy")(_barrier_minima)
-    return _MINIMA
 
 
 class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -168,7 +110,6 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise FilterConfigError(f"FilterConfig.qd_max = {config.qd_max!r}: must not exceed "
                                     f"the environment's qd_max = {tuple(qd_max)}")
         self.filter = SafetyFilter(config)
-        _compiled_minima()
         self.qd_max = qd_max
         self.include_tank_in_obs = bool(include_tank_in_obs)
         self.timing = bool(timing)
@@ -208,7 +149,7 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         report = filt.last_report
         obs, reward, terminated, truncated, info = self.env.step(q_dot_safe / self.qd_max)
         state = self._state = self._base.robot_state()
-        cbf, violation, cost, dist = self._evaluate(state)
+        cbf, violation, cost, dist = filt.evaluate(state)
         # the keys in the order of _add_state_info and then the report's; "cost" stays where
         # the environment put it (item assignments: cheaper than dict.update with keywords)
         env_cost = float(info.get("cost", 0.0))
@@ -269,31 +210,8 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise ValueError(f"action has non-finite entries (NaN or inf) at indices {bad}: {a}")
         return a, al
 
-    def _evaluate(self, state) -> tuple[dict[str, float], dict[str, bool], float, float]:
-        """``self.filter.evaluate(state)``, the same values, cheaper: for the standard barriers
-        (the case of ``SafetyFilter.evaluate``'s scalar path) the minima and ``h_goal`` come
-        from one compiled call (:func:`_barrier_minima`), the dicts from the filter's own
-        ``_summary_dicts``. Anything else (other barriers, a non-finite value, arrays of another
-        type or layout, no numba) goes to ``filter.evaluate``."""
-        filt = self.filter
-        obstacle = filt.barriers["obstacle"]
-        jl = filt.barriers["joint_limits"]
-        if _MINIMA and type(obstacle) is ObstacleBarrier and type(jl) is JointLimitBarrier:
-            cfg = filt.config
-            try:
-                h_obs, dist, h_jl, h_goal, finite = _MINIMA(
-                    state.points, state.point_radii, state.obstacle_pos, state.q, jl._scale,
-                    jl.q_max, jl.q_min, obstacle.D_min, obstacle.xi_s, state.p, state.goal_pos,
-                    cfg.xi_p)
-            except TypeError:  # another type or layout (no such compiled signature)
-                finite = False
-            if finite:
-                return _summary_dicts(cfg, dist, h_obs, h_jl, h_goal, filt.tank.energy,
-                                      state.obstacle_radius)
-        return filt.evaluate(state)
-
     def _add_state_info(self, info: dict[str, Any]) -> None:
-        cbf, violation, cost, dist = self._evaluate(self._state)
+        cbf, violation, cost, dist = self.filter.evaluate(self._state)
         info["tank_energy"] = self.filter.tank_energy
         info["cbf"] = cbf
         info["violation"] = violation

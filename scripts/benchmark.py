@@ -372,7 +372,7 @@ def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
     timed(filt_env.filter, "step", "filter.step")
     timed(filt_env.env, "step", "env.step (gym.make stack)")
     timed(filt_env.env.unwrapped, "robot_state", "env.robot_state()")
-    timed(filt_env, "_evaluate", "wrapper._evaluate (barrier values of the new state, for info)")
+    timed(filt_env.filter, "evaluate", "filter.evaluate (the new state, for info)")
     filt_env.reset(seed=seed)
     n_parts = min(steps, 2000)
     t0 = _pc()

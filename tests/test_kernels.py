@@ -25,7 +25,7 @@ from filters import (
 )
 from filters.qp_backends import DaqpBackend, PiqpBackend, _cap_redundant_rows, max_violation
 
-BUILD, FINISH, DAQP_INPUTS, PIQP_REDUCE, PIQP_EXPAND = _kernels.kernels()
+BUILD, FINISH, DAQP_INPUTS, PIQP_REDUCE, PIQP_EXPAND = _kernels.kernels()[:5]
 
 CONFIGS = {
     "default": {},
