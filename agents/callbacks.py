@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from agents.evaluation import ONSET_OPERATOR_EMPTY_TANK, violation_onset
+
 __all__ = ["SafetyLoggingCallback"]
 
 
@@ -81,8 +83,8 @@ class SafetyLoggingCallback(BaseCallback):
             ep = self._current[i]
             n_cost = int(info.get("n_cost_steps", float(info.get("cost", 0.0)) > 0))
             if n_cost and not ep.cost_steps:  # the first violation of the episode: its cause
-                ep.onset_operator_empty_tank = bool(info.get("human_active")
-                                                    and info.get("passivity_active"))
+                ep.onset_operator_empty_tank = (violation_onset(info)
+                                                == ONSET_OPERATOR_EMPTY_TANK)
             ep.cost_steps += n_cost
             ep.inner_steps += int(info.get("n_inner_steps", 1))
             ep.interventions += int(info.get("n_interventions", 0))

@@ -45,6 +45,7 @@ __all__ = [
     "plot_run",
     "plot_training",
     "run_episode",
+    "violation_onset",
     "summarize",
     "write_csv",
 ]
@@ -62,6 +63,14 @@ EPISODE_FIELDS = (
 #: DESIGN section 5), so such a violation is the operator's pull against an empty tank, whatever
 #: the policy does.
 ONSET_OPERATOR_EMPTY_TANK = "operator_empty_tank"
+
+
+def violation_onset(info: dict[str, Any]) -> str:
+    """The cause of a violation that began in the policy step of ``info`` (ActionRepeat's
+    aggregate): :data:`ONSET_OPERATOR_EMPTY_TANK` or ``"other"``."""
+    if info.get("human_active") and info.get("passivity_active"):
+        return ONSET_OPERATOR_EMPTY_TANK
+    return "other"
 
 
 def run_episode(env, policy, seed: int, deterministic: bool = True,
@@ -94,8 +103,7 @@ def run_episode(env, policy, seed: int, deterministic: bool = True,
         inner += n
         n_cost = int(info.get("n_cost_steps", float(info.get("cost", 0.0)) > 0))
         if n_cost and not cost_steps:  # the policy step of the first violation: its cause
-            onset = (ONSET_OPERATOR_EMPTY_TANK if info.get("human_active")
-                     and info.get("passivity_active") else "other")
+            onset = violation_onset(info)
         cost_steps += n_cost
         interventions += int(info.get("n_interventions", 0))
         qp_failures += int(info.get("n_qp_failures", 0))
