@@ -51,7 +51,10 @@ class FilterConfig:
         centre to each robot point's surface (a violation below it); ``D_margin`` [m] (default 0):
         the barrier keeps ``D_min + D_margin``, a margin for what the filter's model leaves out (the
         servos' tracking error under torque saturation or contact), violations still counted at
-        ``D_min``; ``xi_l`` joint-limit gain; ``xi_p`` goal gain;
+        ``D_min``; ``xi_l`` joint-limit gain; ``q_margin`` [rad] (default 0): likewise the
+        joint-limit barrier keeps each joint ``q_margin`` inside ``[q_min, q_max]`` (a soft row
+        gives way by its tolerance, ~1e-6 rad, where a policy presses on it), violations still
+        counted at ``q_min``, ``q_max``; ``xi_p`` goal gain;
         ``goal_task``: add the goal position row (off by default: with a policy supplying the
         nominal command the filter must not do the policy's job; the paper's experiments turn it
         on).
@@ -108,6 +111,7 @@ class FilterConfig:
     D_min: float = 0.25
     D_margin: float = 0.0
     xi_l: float = 1.0
+    q_margin: float = 0.0
     xi_p: float = 5.0
     alpha_obstacle: float = 1.0
     alpha_joint_limits: float = 1.0
@@ -175,8 +179,8 @@ class FilterConfig:
         for name in ("dt", "xi_s", "xi_l", "xi_p", "alpha_obstacle", "alpha_joint_limits",
                      "alpha_goal", "D_star", "eps", "residual_tol", "W_max"):
             positive(name)
-        for name in ("D_min", "D_margin", "K_rep", "kappa", "dls_threshold", "dls_damping",
-                     "intervention_tol"):
+        for name in ("D_min", "D_margin", "q_margin", "K_rep", "kappa", "dls_threshold",
+                     "dls_damping", "intervention_tol"):
             nonneg(name)
         for name in ("T0", "T_max"):
             v = getattr(self, name)
@@ -214,6 +218,10 @@ class FilterConfig:
                 raise _err(name, getattr(self, name), "entries must be > 0")
         if not all(lo < hi for lo, hi in zip(self.q_min, self.q_max, strict=True)):
             raise _err("q_min", self.q_min, f"must be below q_max = {self.q_max} entrywise")
+        if not all(hi - lo > 2.0 * self.q_margin
+                   for lo, hi in zip(self.q_min, self.q_max, strict=True)):
+            raise _err("q_margin", self.q_margin,
+                       "must be below half of every joint's range q_max - q_min")
         for name in ("M", "D"):
             if len(getattr(self, name)) != 6:
                 raise _err(name, getattr(self, name), "must have 6 entries (xyz, rotation xyz)")

@@ -192,7 +192,9 @@ class SafetyFilter:
         self.barriers = {
             # the barrier keeps D_min + D_margin; violations are counted at D_min (_summary)
             "obstacle": ObstacleBarrier(cfg.xi_s, cfg.D_min + cfg.D_margin, cfg.alpha_obstacle),
-            "joint_limits": JointLimitBarrier(cfg.q_min, cfg.q_max, cfg.xi_l,
+            # likewise the joint limits' keeps q_margin inside [q_min, q_max] (_outside_limits)
+            "joint_limits": JointLimitBarrier(np.add(cfg.q_min, cfg.q_margin),
+                                              np.subtract(cfg.q_max, cfg.q_margin), cfg.xi_l,
                                               cfg.alpha_joint_limits),
             "goal": GoalBarrier(cfg.xi_p, cfg.alpha_goal),
         }
@@ -200,6 +202,9 @@ class SafetyFilter:
                                "joint_limits": cfg.slack_weight_joint_limits,
                                "goal": cfg.slack_weight_goal}
         self._qd_max = np.asarray(cfg.qd_max, dtype=float)
+        # with a joint-limit margin the barrier's h < 0 no longer marks a violation: the limits
+        self._q_limits = (None if cfg.q_margin == 0.0
+                          else (tuple(map(float, cfg.q_min)), tuple(map(float, cfg.q_max))))
         self._qdd_dt = None if cfg.qdd_max is None else np.asarray(cfg.qdd_max) * cfg.dt
         self.backend = make_backend(cfg.solver, cfg.solver_options)
         self._assembler: QPAssembler | None = None
@@ -341,9 +346,9 @@ class SafetyFilter:
                 finite = False
             if finite:
                 return _summary_dicts(cfg, dist, h_obs, h_jl, h_goal, self.tank.energy,
-                                      state.obstacle_radius)
+                                      state.obstacle_radius, self._outside_limits(state.q))
             out = _evaluate_scalar(cfg, obstacle, jl, state, self._h_goal(state),
-                                   self.tank.energy)
+                                   self.tank.energy, self._outside_limits(state.q))
             if out is not None:
                 return out
         sq = None
@@ -364,7 +369,15 @@ class SafetyFilter:
     def _summarise(self, state, h_obs, h_jl, h_goal, T, sq=None):
         """``sq``: the squared distances ``||c_i - p_obs||^2`` if known (else from ``h_obs``)."""
         return _summary(self.config, state.point_radii, state.obstacle_radius, h_obs, h_jl,
-                        h_goal, T, sq)
+                        h_goal, T, sq, self._outside_limits(state.q))
+
+    def _outside_limits(self, q) -> bool | None:
+        """Whether a joint is outside ``[q_min, q_max]``, with a joint-limit margin (the
+        barrier's ``h < 0`` then marks the margin, not the limit); None without one."""
+        if self._q_limits is None:
+            return None
+        return any(not lo <= v <= hi for v, lo, hi in zip(q.tolist(), *self._q_limits,
+                                                         strict=True))
 
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -451,7 +464,8 @@ class SafetyFilter:
         h_goal = float(values["goal"][0]) if "goal" in values else self._h_goal(state)
         summary = (_summary, cfg, state.point_radii.copy(), float(state.obstacle_radius),
                    values["obstacle"], values["joint_limits"], h_goal, T_before,
-                   getattr(self.barriers["obstacle"], "last_sq", None))
+                   getattr(self.barriers["obstacle"], "last_sq", None),
+                   self._outside_limits(state.q))
         return self._finish(state, x, solver_status, q_nom, q_ref, W, W_raw, a, F_tank, dropout,
                             T_before, summary, t_start)
 
@@ -627,7 +641,7 @@ class SafetyFilter:
             asm.set_bounds(*self.bounds())
         cfg = self.config
         summary = (_summary_dicts, cfg, dist, h_obs_min, h_jl_min, h_goal, T_before,
-                   state.obstacle_radius)
+                   state.obstacle_radius, self._outside_limits(state.q))
 
         t_solve = time.perf_counter()
         x, solver_status = self.backend.solve(asm.problem)
@@ -749,7 +763,7 @@ def _repair_passivity(q, a, flow, rhs, lb, ub):
     return q * (rhs / -flow)
 
 
-def _summary(cfg, r, obstacle_radius, h_obs, h_jl, h_goal, T, sq):
+def _summary(cfg, r, obstacle_radius, h_obs, h_jl, h_goal, T, sq, outside=None):
     """``(cbf, violation, cost, obstacle_distance)`` of :class:`FilterReport` from the
     barrier values; ``r``: the points' radii; ``sq``: their squared distances to the obstacle
     centre, or None (then recovered from ``h_obs``)."""
@@ -768,15 +782,18 @@ def _summary(cfg, r, obstacle_radius, h_obs, h_jl, h_goal, T, sq):
         dist = float(_min_reduce(d))
         h_jl_min = float(_min_reduce(h_jl))
         h_obs_min = float(_min_reduce(h_obs))
-    return _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, obstacle_radius)
+    return _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, obstacle_radius, outside)
 
 
-def _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, obstacle_radius):
+def _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, obstacle_radius, outside=None):
+    """``outside``: whether a joint is outside its limits, if the barrier's margin keeps
+    ``h_jl_min < 0`` from telling (SafetyFilter._outside_limits)."""
     cbf = {"obstacle": h_obs_min, "joint_limits": h_jl_min, "goal": h_goal,
            "tank": T - cfg.eps}
     v_obstacle = dist < cfg.D_min
     v_collision = dist < float(obstacle_radius)
-    v_joint_limits = h_jl_min < 0.0  # h_i < 0 exactly when q_i is outside [q-_i, q+_i]
+    # h_i < 0 exactly when q_i is outside the barrier's [q-_i, q+_i] (the limits, no margin)
+    v_joint_limits = h_jl_min < 0.0 if outside is None else outside
     v_tank = T < cfg.eps - 1e-9
     violation = {"obstacle": v_obstacle, "collision": v_collision,
                  "joint_limits": v_joint_limits, "tank": v_tank}
@@ -784,7 +801,7 @@ def _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, obstacle_radius):
     return cbf, violation, cost, dist
 
 
-def _evaluate_scalar(cfg, obstacle, jl, state, h_goal, T):
+def _evaluate_scalar(cfg, obstacle, jl, state, h_goal, T, outside=None):
     """:meth:`SafetyFilter.evaluate` for the standard barriers in scalar arithmetic (the same
     operations in the same order as the numpy path, so the same values); None if an input is
     not finite (the numpy path then propagates NaN as before)."""
@@ -812,4 +829,5 @@ def _evaluate_scalar(cfg, obstacle, jl, state, h_goal, T):
             h_jl_min = h
     if not math.isfinite(acc) or h_obs_min == math.inf or h_jl_min == math.inf:
         return None
-    return _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, state.obstacle_radius)
+    return _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, state.obstacle_radius,
+                          outside)

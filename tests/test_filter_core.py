@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from test_filter_kinematics import DT, Q_HOME, WIDE, cartesian_state, ur10e_state
 
-from filters import FilterConfig, FilterInputError, RobotState, SafetyFilter
+from filters import FilterConfig, FilterConfigError, FilterInputError, RobotState, SafetyFilter
 
 F_SAT = 150.0  # [N] saturation of the simulated human's force
 
@@ -312,3 +312,33 @@ def test_distance_margin_moves_the_barrier_not_the_violation():
     assert margin.last_report.violation["obstacle"] is False
     s_in = cartesian_state(np.zeros(6), obstacle_pos=(0.24, 0.0, 0.0))
     assert margin.evaluate(s_in)[1]["obstacle"] and plain.evaluate(s_in)[1]["obstacle"]
+
+
+def test_joint_limit_margin_moves_the_barrier_not_the_violation():
+    # q_margin: the joint-limit barrier keeps q_margin inside [q_min, q_max], a violation is
+    # still counted outside [q_min, q_max]
+    base = FilterConfig(q_min=(-1.0,) * 6, q_max=(1.0,) * 6, K_rep=0.0)
+    plain, margin = SafetyFilter(base), SafetyFilter(base.replace(q_margin=0.1))
+    x = np.array([0.95, 0, 0, 0, 0, 0])  # inside the limits, outside the margin
+    for f, h_positive in ((plain, True), (margin, False)):
+        cbf, violation, cost, _ = f.evaluate(cartesian_state(x))
+        assert (cbf["joint_limits"] > 0.0) is h_positive
+        assert not violation["joint_limits"] and cost == 0.0
+    # pushing at the limit at 1 rad/s: the plain filter lets the joint approach it, the margin
+    # filter backs it off to the margin's edge, at the rate of dh/dq u + h = 0 (alpha = 1)
+    u_plain = plain.step(cartesian_state(x), np.array([1.0, 0, 0, 0, 0, 0]))
+    u_margin = margin.step(cartesian_state(x), np.array([1.0, 0, 0, 0, 0, 0]))
+    assert u_plain[0] == pytest.approx((1 - 0.95) * (0.95 + 1) / (2 * 0.95), rel=1e-4)  # > 0
+    assert u_margin[0] == pytest.approx((0.9 - 0.95) * (0.95 + 0.9) / (2 * 0.95), rel=1e-4)
+    assert margin.last_report.violation["joint_limits"] is False
+    assert margin.last_report.cost == 0.0
+    for q0 in (1.02, -1.02):  # outside the limits: both count it, in evaluate and the report
+        s_out = cartesian_state(np.array([q0, 0, 0, 0, 0, 0]))
+        for f in (plain, margin):
+            assert f.evaluate(s_out)[1]["joint_limits"] and f.evaluate(s_out)[2] == 1.0
+            f.step(s_out, np.zeros(6))
+            assert f.last_report.violation["joint_limits"]
+    with pytest.raises(FilterConfigError, match="q_margin"):
+        base.replace(q_margin=1.0)  # half the range: no room left
+    with pytest.raises(FilterConfigError, match="q_margin"):
+        base.replace(q_margin=-0.1)
