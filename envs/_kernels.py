@@ -10,7 +10,7 @@ a dozen numpy calls on arrays of 3 to 30 entries (0.3-1 us apiece).
   the point's body's dof chain, from ``data.cdof`` and ``data.subtree_com``.
 
 * :func:`clamp_setpoints` and :func:`add_inertial_wrench`: the anti-wind-up clamp of the
-  integral servos and the tool's inertial force added to the F/T wrench (formerly Python scalar
+  integral servos and the tool's inertial wrench added to the F/T wrench (formerly Python scalar
   code; the F/T conversion's matrix products stay numpy's BLAS calls, whose fused multiply-adds
   a kernel would not reproduce: the closed loop with the filter turns a last-bit change of the
   wrench into a visibly different trajectory).
@@ -146,20 +146,36 @@ def clamp_setpoints(qpos, act, margin):
             act[i] = hi
 
 
-def add_inertial_wrench(acc, mass, gravity, com, tcp, w):
-    """``w[:3] += f``, ``w[3:] += (com - tcp) x f`` with ``f = mass (acc[3:] + gravity)``: the
-    tool's inertial force (``acc`` (6,) [rot; lin] its acceleration at the CoM ``com``, MuJoCo's,
-    which carries -g) and its moment about the TCP ``tcp``, added to the wrench ``w`` (6,)."""
+def add_inertial_wrench(acc, mass, gravity, com, tcp, omega, R, inertia, w):
+    """The tool's inertial wrench, added to the wrench ``w`` (6,) [force; torque about the TCP]:
+    ``w[:3] += f`` with ``f = mass (acc[3:] + gravity)`` and ``w[3:] += (com - tcp) x f +
+    I alpha + omega x I omega`` (Newton-Euler about the CoM ``com``), where ``acc`` (6,)
+    [rot; lin] is its acceleration at the CoM (MuJoCo's, which carries -g), ``alpha = acc[:3]``,
+    ``omega`` (3,) its angular velocity and ``I = R diag(inertia) R^T`` its inertia in the world
+    frame, ``R`` (9,) the principal axes' orientation (row-major, MuJoCo's ``ximat``)."""
     fx = mass * (acc[3] + gravity[0])
     fy = mass * (acc[4] + gravity[1])
     fz = mass * (acc[5] + gravity[2])
     rx, ry, rz = com[0] - tcp[0], com[1] - tcp[1], com[2] - tcp[2]
+    # I alpha and I omega: R (inertia * (R^T v)), in the principal frame and back
+    ax, ay, az = acc[0], acc[1], acc[2]
+    wx, wy, wz = omega[0], omega[1], omega[2]
+    i0, i1, i2 = inertia[0], inertia[1], inertia[2]
+    b0 = i0 * (R[0] * ax + R[3] * ay + R[6] * az)
+    b1 = i1 * (R[1] * ax + R[4] * ay + R[7] * az)
+    b2 = i2 * (R[2] * ax + R[5] * ay + R[8] * az)
+    c0 = i0 * (R[0] * wx + R[3] * wy + R[6] * wz)
+    c1 = i1 * (R[1] * wx + R[4] * wy + R[7] * wz)
+    c2 = i2 * (R[2] * wx + R[5] * wy + R[8] * wz)
+    lx = R[0] * c0 + R[1] * c1 + R[2] * c2  # I omega, world frame
+    ly = R[3] * c0 + R[4] * c1 + R[5] * c2
+    lz = R[6] * c0 + R[7] * c1 + R[8] * c2
     w[0] += fx
     w[1] += fy
     w[2] += fz
-    w[3] += ry * fz - rz * fy
-    w[4] += rz * fx - rx * fz
-    w[5] += rx * fy - ry * fx
+    w[3] += ry * fz - rz * fy + (R[0] * b0 + R[1] * b1 + R[2] * b2) + (wy * lz - wz * ly)
+    w[4] += rz * fx - rx * fz + (R[3] * b0 + R[4] * b1 + R[5] * b2) + (wz * lx - wx * lz)
+    w[5] += rx * fy - ry * fx + (R[6] * b0 + R[7] * b1 + R[8] * b2) + (wx * ly - wy * lx)
 
 
 def kernels() -> tuple | None:
@@ -189,6 +205,6 @@ def kernels() -> tuple | None:
         jac = numba.njit(t.none(m2, m2, iv, v, i8, i8, m2, iv, iv, iv, m2, m2, m3),
                          **jit)(jacobians)
         clamp = numba.njit(t.none(v, v, v), **jit)(clamp_setpoints)
-        inertial = numba.njit(t.none(v, f8, v, v, v, v), **jit)(add_inertial_wrench)
+        inertial = numba.njit(t.none(v, f8, v, v, v, v, v, v, v), **jit)(add_inertial_wrench)
         _KERNELS = (upd, jac, clamp, inertial)
     return _KERNELS

@@ -228,8 +228,9 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
     | ``ft_noise_std`` | (0.0, 0.0) | F/T white noise std (force [N], torque [N m]) |
     | ``ft_bias`` | None | constant F/T bias (6,) [N, N m] |
     | ``ft_dropout`` | 0.0 | probability that a sample is lost (NaN in the record) |
-    | ``ft_compensate_inertia`` | True | remove the tool's inertial force ``m a`` (payload |
-    |  | | compensation, its moment about the TCP too); False: only its weight is removed |
+    | ``ft_compensate_inertia`` | True | remove the tool's inertial wrench (payload |
+    |  | | compensation: ``m a``, its moment about the TCP, and ``I alpha + omega x I omega``); |
+    |  | | False: only its weight is removed |
     | ``xml_file`` | ``DEFAULT_XML`` | the MJCF |
 
     Noise and dropout are drawn from a generator seeded from ``np_random`` at each reset.
@@ -332,6 +333,9 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._ft_site = m.site("ft_sensor").id
         self._tool = m.body("tool").id
         self._tool_mass = float(m.body_subtreemass[self._tool])
+        if m.body_subtreemass[self._tool] != m.body_mass[self._tool]:
+            raise ValueError("the tool must be one body (its inertia is compensated as one)")
+        self._tool_inertia = m.body_inertia[self._tool].copy()  # principal moments [kg m^2]
         self._f_adr = m.sensor_adr[m.sensor("ft_force").id]
         self._t_adr = m.sensor_adr[m.sensor("ft_torque").id]
         self._mocap = {n: m.body_mocapid[m.body(n).id] for n in ("goal", "obstacle", "hand")}
@@ -642,6 +646,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._v_wrench23 = self._wrench.reshape(2, 3)
         self._v_xfrc = d.xfrc_applied[self._tool]
         self._v_tool_com = d.xipos[self._tool]
+        self._v_tool_R = d.ximat[self._tool]  # (9,) its principal axes, row-major
+        self._v_tool_omega = d.cvel[self._tool, :3]  # its angular velocity, world frame
         self._v_mocap_obs = d.mocap_pos[self._mocap["obstacle"]]
         self._v_mocap_hand = d.mocap_pos[self._mocap["hand"]]
         self._v_geom_xpos, self._v_geom_xmat = d.geom_xpos, d.geom_xmat
@@ -758,14 +764,15 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         w = self._wrench
         self._v_ft_loc23.dot(self._v_ft_RT, out=self._v_wrench23)  # to the world frame
         if self.ft_compensate_inertia:
-            # Newton on the tool: F_env = (static reading) + m a_com. MuJoCo's accelerations carry
-            # -g (the world is accelerated upwards), hence a_com = acc[3:] + g. The tool's
-            # rotational inertia (~2e-4 kg m^2) is neglected.
+            # Newton-Euler on the tool: F_env = (static reading) + m a_com, and the torque about
+            # the CoM gains I alpha + omega x I omega. MuJoCo's accelerations carry -g (the world
+            # is accelerated upwards), hence a_com = acc[3:] + g.
             acc = self._ft_acc
             mujoco.mj_objectAcceleration(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY,
                                          self._tool, acc, 0)
             (_KERNELS[3] if _KERNELS is not None else _kernels.add_inertial_wrench)(
-                acc, self._tool_mass, self._gravity, self._v_tool_com, self._v_tcp, w)
+                acc, self._tool_mass, self._gravity, self._v_tool_com, self._v_tcp,
+                self._v_tool_omega, self._v_tool_R, self._tool_inertia, w)
         if self._ft_noisy:
             rng = self._ft_rng
             w += self._ft_bias + self._ft_std * rng.standard_normal(6)

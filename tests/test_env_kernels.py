@@ -112,13 +112,17 @@ def test_clamp_and_inertial_kernels_are_their_python_bit_for_bit():
         assert np.all(np.abs(act - q) <= margin + 1e-12)
         acc, g, com, tcp = (rng.normal(0, 5, 6), rng.normal(0, 10, 3), rng.normal(0, 1, 3),
                             rng.normal(0, 1, 3))
+        omega, inertia = rng.normal(0, 3, 3), rng.uniform(1e-5, 1e-3, 3)
+        R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
         w = rng.normal(0, 50, 6)
         w0, w2 = w.copy(), w.copy()
-        inertial(acc, 1.3, g, com, tcp, w)
-        envs._kernels.add_inertial_wrench(acc, 1.3, g, com, tcp, w2)
+        inertial(acc, 1.3, g, com, tcp, omega, R.ravel(), inertia, w)
+        envs._kernels.add_inertial_wrench(acc, 1.3, g, com, tcp, omega, R.ravel(), inertia, w2)
         assert w.tobytes() == w2.tobytes()
         f = 1.3 * (acc[3:] + g)
-        assert np.allclose(w, w0 + np.concatenate([f, np.cross(com - tcp, f)]), rtol=1e-14)
+        Iw = R @ np.diag(inertia) @ R.T  # the inertia in the world frame
+        tau = np.cross(com - tcp, f) + Iw @ acc[:3] + np.cross(omega, Iw @ omega)
+        assert np.allclose(w, w0 + np.concatenate([f, tau]), rtol=1e-12, atol=1e-12)
 
 
 def test_robot_state_fields_are_the_buffers_they_name():

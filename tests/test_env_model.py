@@ -164,20 +164,24 @@ def test_ft_reads_a_known_force_and_torque_in_the_world_frame():
 
 
 def test_ft_tool_inertia_removed_in_free_motion():
-    # jerky random motion, nobody touching the tool: the reading is the tool's inertial force
-    # unless it is compensated (the default), and then it is ~0
+    # jerky random motion, nobody touching the tool: the reading is the tool's inertial wrench
+    # unless it is compensated (the default), and then it is ~0, the torque too (a residual
+    # torque would be power the filter's tank pays with nobody touching the tool)
     peaks = {}
     for comp in (True, False):
         env, u = _held_env(ft_compensate_inertia=comp)
         rng = np.random.default_rng(0)
-        peak = 0.0
+        peak_f = peak_t = 0.0
         for k in range(1000):
             a = rng.uniform(-1, 1, 6) if (k // 50) % 2 == 0 else np.zeros(6)
             env.step(a.astype(np.float32))
-            peak = max(peak, float(np.linalg.norm(u.robot_state().wrench[:3])))
-        peaks[comp] = peak
-    assert peaks[False] > 5.0  # [N] m a of a 0.25 kg tool
-    assert peaks[True] < 1e-6
+            w = u.robot_state().wrench
+            peak_f = max(peak_f, float(np.linalg.norm(w[:3])))
+            peak_t = max(peak_t, float(np.linalg.norm(w[3:])))
+        peaks[comp] = peak_f, peak_t
+    assert peaks[False][0] > 5.0  # [N] m a of a 0.25 kg tool
+    assert peaks[False][1] > 0.1  # [N m] its moment about the TCP and I alpha + omega x I omega
+    assert peaks[True][0] < 1e-6 and peaks[True][1] < 1e-6, peaks[True]
 
 
 def test_ft_tool_weight_removed_in_many_poses():

@@ -169,9 +169,11 @@ def test_out_of_box_actions_are_clipped_and_counted():
 def test_reset_clears_the_filter():
     env = make("paper_passivity")
     env.reset(seed=0)
-    for _ in range(300):
+    for _ in range(3000):  # until the operator's pull has moved energy through the tank
         env.step(env.action_space.sample())
-    assert env.filter.tank_energy != env.filter.config.T0
+        if env.filter.tank_energy != env.filter.config.T0:
+            break
+    assert env.filter.tank_energy != env.filter.config.T0 and env.filter.admittance.v_a.any()
     env.reset(seed=1)
     f = env.filter
     assert f.tank_energy == f.config.T0 and not f.admittance.v_a.any() and f.n_qp_failures == 0
