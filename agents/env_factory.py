@@ -43,11 +43,14 @@ ENV_ID = "CollabUR10e-v0"
 #: * ``K_rep = 0``: no repulsive potential, so a safe command with nobody touching the tool passes
 #:   unchanged (the filter intervenes only when it must; the CBF does the avoiding).
 #:
-#: Joint-limit rows stay soft (weight 1e6): a policy pressing at a limit then gets through by about
-#: 1e-6 rad, which counts as a violation, but hard rows measured worse (RESULTS.md): where a limit
-#: and the obstacle conflict, the obstacle's rows gave way entirely.
+#: * ``q_margin = 0.05``: the joint-limit barrier keeps 0.05 rad inside the limits (violations
+#:   still counted at them). Its rows stay soft (weight 1e6), so a policy pressing at a limit gets
+#:   through by about 1e-6 rad, which without the margin counted as a violation; hard rows
+#:   measured worse (RESULTS.md): where a limit and the obstacle conflict, the obstacle's rows
+#:   gave way entirely.
 RL_FILTER_CONFIG: dict[str, Any] = {
     "D_margin": 0.05,
+    "q_margin": 0.05,
     "K_rep": 0.0,
     "q_min": [-6.283185307179586, -3.141592653589793, -3.141592653589793, -6.283185307179586,
               -6.283185307179586, -6.283185307179586],

@@ -263,7 +263,7 @@ def test_env_config_builds_the_filter_from_its_fields():
     assert cfg.D_min == 0.2 and wrapper.timing
     assert cfg.dt == env.unwrapped.dt and cfg.qd_max == tuple(env.unwrapped.qd_max)
     preset = make_env(EnvConfig(), monitor=False).env.filter.config
-    assert preset.D_margin == RL_FILTER_CONFIG["D_margin"]
+    assert preset.D_margin == RL_FILTER_CONFIG["D_margin"] and preset.q_margin == 0.05
     assert preset.q_min[1] == -np.pi and preset.q_max[1] == 0.0  # upper arm above horizontal
     assert preset.K_rep == 0.0 and preset.slack_weight_joint_limits == 1e6
     assert make_env(EnvConfig(filter_config={}), monitor=False).env.filter.config.D_margin == 0.0
