@@ -49,6 +49,11 @@ NEED_DLS = 4  # J not square or possibly near a singularity: dls_solve (SVD)
 # _finish_step return code besides OK
 NOT_ACCEPTED = 1  # x non-finite, a row violated by more than tol, or worse than stopping
 
+# _daqp_inputs flags
+DAQP_SCALED = 1  # a row was scaled: pass Gs
+DAQP_NEW_H = 2  # P differs from the last one passed (or is not diagonal): pass H
+DAQP_NEW_BL = 4  # an entry of blower changed: pass blower
+
 # _build_step modes
 MODE_FULL = 0  # wrench from the state
 MODE_GIVEN_F = 1  # F_adm, F_tank given (SafetyFilter._wrench ran)
@@ -437,19 +442,47 @@ def _finish_step(x, A, b, r, q_ref, q_nom, J, a, lb, ub, rows, sw, spans, pf, v_
     return OK
 
 
-def _daqp_inputs(G, h, lb, ub, mode, Gs, bu, bl):
+def _daqp_inputs(G, h, lb, ub, mode, Gs, bu, bl, P, P_last):
     """``DaqpBackend.solve``'s data for DAQP: ``bu = [min(ub, 1e30); h']``, ``bl = [max(lb,
     -1e30); -1e30]``, rows scaled by their norm where ``mode[i]`` is 1 (always) or 2 (only if the
     norm is outside [1e-3, 1e3]): ``Gs[i] = G[i] / ||G_i||``, ``h'_i = h_i / ||G_i||`` (norms
     floored at 1e-150, as ``_row_norms``; a zero row of mode 2 stays as it is), every
-    ``h'`` capped at 1e30. Returns True if a row was scaled (then pass ``Gs``; its other rows
-    are copies of ``G``), False (pass ``G`` itself)."""
+    ``h'`` capped at 1e30. Returns flags: :data:`DAQP_SCALED` a row was scaled (then pass
+    ``Gs``; its other rows are copies of ``G``; else ``G`` itself), :data:`DAQP_NEW_H` ``P``
+    differs bit for bit from the last ``P`` passed (``P_last[:n * n]``, then overwritten by this
+    one; ``P_last[n * n]``: 1.0 if it is diagonal) or is not diagonal, :data:`DAQP_NEW_BL` an
+    entry of ``bl`` changed (bit for bit)."""
     m, n = G.shape
+    flags = 0
+    bits = bl.view(np.int64)  # compared bit for bit: 0.0 and -0.0 differ, a NaN is itself
     for j in range(n):
         u = ub[j]
         bu[j] = u if u <= 1e30 else 1e30
         v = lb[j]
+        old = bits[j]
         bl[j] = v if v >= -1e30 else -1e30
+        if bits[j] != old:
+            flags |= DAQP_NEW_BL
+    if P.shape[0] != n or P.shape[1] != n or P_last.shape[0] != n * n + 1:
+        flags |= DAQP_NEW_H  # DAQP's update decides (P_last unused)
+    else:
+        new_bits = P.reshape(n * n).view(np.int64)
+        last_bits = P_last.view(np.int64)
+        diff = 0
+        for i in range(n * n):  # no early exit: vectorised, faster when P is the same
+            diff |= new_bits[i] ^ last_bits[i]
+        if diff != 0:  # a new P: passed; kept with whether it is diagonal
+            flags |= DAQP_NEW_H
+            for i in range(n * n):
+                last_bits[i] = new_bits[i]
+            diagonal = 1.0
+            for i in range(n):
+                for j in range(n):
+                    if i != j and P[i, j] != 0.0:
+                        diagonal = 0.0
+            P_last[n * n] = diagonal
+        elif P_last[n * n] != 1.0:  # the same P, not diagonal: DAQP's factor is passed anyway
+            flags |= DAQP_NEW_H
     scaled = False
     for i in range(m):
         hi = h[i]
@@ -476,8 +509,11 @@ def _daqp_inputs(G, h, lb, ub, mode, Gs, bu, bl):
                         Gs[i, j] = G[i, j] * inv
                     hi = (hi if hi <= 1e30 else 1e30) / s
         bu[n + i] = hi if hi <= 1e30 else 1e30
+        old = bits[n + i]
         bl[n + i] = -1e30
-    return scaled
+        if bits[n + i] != old:
+            flags |= DAQP_NEW_BL
+    return flags | (DAQP_SCALED if scaled else 0)
 
 
 def _piqp_reduce(P, q, G, h, lb, ub, slack_col, Pr, qr, Gr, hr, lbr, ubr, cols, rows):
@@ -623,7 +659,7 @@ def kernels():
                m2, v, m2, v, v, v, v, v), **jit)(_build_step)
         finish = numba.njit(
             i8(v, m2, v, v, v, v, m2, v, v, v, iv, v, im, v, v, v), **jit)(_finish_step)
-        daqp = numba.njit(b1(m2, v, v, v, iv, m2, v, v), **jit)(_daqp_inputs)
+        daqp = numba.njit(i8(m2, v, v, v, iv, m2, v, v, m2, v), **jit)(_daqp_inputs)
         reduce = numba.njit(t.UniTuple(i8, 2)(m2, v, m2, v, v, v, iv, v, v, v, v, v, v, iv, iv),
                             **jit)(_piqp_reduce)
         expand = numba.njit(t.none(v, i8, iv, m2, v, iv, v), **jit)(_piqp_expand)

@@ -65,6 +65,8 @@ SOLVED = "solved"
 
 #: DAQP's (and ours, for it) stand-in for an infinite bound.
 _DAQP_INF = 1e30
+_DAQP_SCALED, _DAQP_NEW_H, _DAQP_NEW_BL = (_kernels.DAQP_SCALED, _kernels.DAQP_NEW_H,
+                                           _kernels.DAQP_NEW_BL)
 #: ProxQP's stand-in for an infinite bound (it does not accept inf).
 _PROXQP_INF = 1e20
 
@@ -227,8 +229,10 @@ class DaqpBackend:
     """DAQP's ``Model`` with the slacks as explicit variables.
 
     The bounds go first in DAQP's constraint list (``bupper = [ub; h]``, ``blower = [lb; -inf]``),
-    the rows after. ``Model.update`` copies the new data and refreshes DAQP's internal LDP form
-    (one Cholesky of P). ``warm_start=True`` starts each solve from the previous step's active
+    the rows after. ``Model.update`` takes the new data and refreshes DAQP's internal LDP form
+    (one Cholesky of P); P and blower are passed only when they changed (a diagonal P equal bit
+    for bit to the last one passed has that factor already: ~0.8 us a step less, the same
+    answer). ``warm_start=True`` starts each solve from the previous step's active
     set; off (the default), each solve starts from the empty set, so the answer depends on this
     step's data only (bit for bit: a pickled and restored filter continues identically), at ~2 us
     more on this project's QPs (11.6 vs 9.6 us median, BENCHMARKS.md).
@@ -294,6 +298,10 @@ class DaqpBackend:
         self._blower = np.empty(n + m)
         self._blower[n:] = -_DAQP_INF
         self._bu_x, self._bu_rows, self._bl_x = self._bupper[:n], self._bupper[n:], self._blower[:n]
+        # the P last passed to DAQP, flat, and 1.0 if it is diagonal (NaN: none yet;
+        # _kernels.daqp_inputs compares and updates it): a diagonal P equal bit for bit to it
+        # is not passed again (no new factorisation)
+        self._P_last = np.full(n * n + 1, np.nan)
         self._sense0 = np.zeros(n + m, dtype=c_int)  # all inactive (cold start)
         self._sense = self._sense0.copy()
         self._ready = False
@@ -302,22 +310,37 @@ class DaqpBackend:
 
     def solve(self, P, q, G, h, lb, ub):  # noqa: D102 (QPBackend)
         try:  # compiled: the bounds and the scaled rows in one call
-            if _kernels.kernels()[2](G, h, lb, ub, self._row_mode, self._G, self._bupper,
-                                     self._blower):
+            flags = _kernels.kernels()[2](G, h, lb, ub, self._row_mode, self._G, self._bupper,
+                                          self._blower, P, self._P_last)
+            if flags & _DAQP_SCALED:
                 G = self._G
         except TypeError:  # arrays of another type or layout: the numpy reference
             G = self._inputs_numpy(G, h, lb, ub)
+            flags = _DAQP_NEW_H | _DAQP_NEW_BL
+            self._P_last.fill(np.nan)  # not compared: pass the next one in any case
         bu = self._bupper
         model = self._model
-        if self._ready and self.warm_start:
-            flag = model.update(H=P, f=q, A=G, bupper=bu, blower=self._blower)
-        elif self._ready:  # DAQP copies sense (never writes into it: tested), so _sense0 as is
-            flag = model.update(H=P, f=q, A=G, bupper=bu, blower=self._blower, sense=self._sense0)
-        else:
+        # Model.update refreshes only what it is given: a diagonal P equal bit for bit to the
+        # last one passed leaves DAQP's factor as it is (the one it would compute again), and
+        # so does an unchanged blower (tests/test_qp_backends.py: the same x bit for bit)
+        if not self._ready:
             self._sense[:] = self._sense0
             flag, _ = model.setup(P, q, G, bu, self._blower, self._sense)
             model.settings = self.options
             self._ready = flag >= 0
+        elif flags & (_DAQP_NEW_H | _DAQP_NEW_BL):
+            kw = {"f": q, "A": G, "bupper": bu}
+            if flags & _DAQP_NEW_H:
+                kw["H"] = P
+            if flags & _DAQP_NEW_BL:
+                kw["blower"] = self._blower
+            if not self.warm_start:
+                kw["sense"] = self._sense0
+            flag = model.update(**kw)
+        elif self.warm_start:
+            flag = model.update(f=q, A=G, bupper=bu)
+        else:  # DAQP copies sense (never writes into it: tested), so _sense0 as is
+            flag = model.update(f=q, A=G, bupper=bu, sense=self._sense0)
         if flag < 0:
             self._ready = False  # set up from scratch next time
             return self.x, f"daqp:setup {flag}"

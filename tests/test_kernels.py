@@ -179,11 +179,104 @@ def test_daqp_inputs_equal_the_numpy_reference(scale_rows):
         h[k % m] = np.inf if k % 4 == 1 else h[k % m]
         lb = np.where(rng.random(n) < 0.3, -np.inf, -rng.random(n))
         ub = np.where(rng.random(n) < 0.3, np.inf, rng.random(n))
-        scaled = DAQP_INPUTS(G, h, lb, ub, fast._row_mode, fast._G, fast._bupper, fast._blower)
+        P = np.diag(rng.uniform(1, 3, n))
+        bl_before = fast._blower.copy()
+        flags = DAQP_INPUTS(G, h, lb, ub, fast._row_mode, fast._G, fast._bupper, fast._blower,
+                            P, fast._P_last)
         G_ref = ref._inputs_numpy(G, h, lb, ub)
+        scaled = flags & _kernels.DAQP_SCALED
         np.testing.assert_allclose(fast._G if scaled else G, G_ref, rtol=1e-14, atol=0)
         np.testing.assert_allclose(fast._bupper, ref._bupper, rtol=1e-14, atol=0)
         np.testing.assert_array_equal(fast._blower, ref._blower)
+        assert bool(flags & _kernels.DAQP_NEW_BL) == (bl_before.tobytes()
+                                                     != fast._blower.tobytes())
+        assert flags & _kernels.DAQP_NEW_H  # a new P every time
+        np.testing.assert_array_equal(fast._P_last[:-1], P.ravel())
+        assert fast._P_last[-1] == 1.0
+
+
+def test_daqp_inputs_flags_what_changed():
+    n, m = 5, 3
+    be = DaqpBackend(n, m)
+    rng = np.random.default_rng(0)
+    G, h = rng.normal(size=(m, n)), np.ones(m)
+    lb, ub = -np.ones(n), np.ones(n)
+    P = np.diag(rng.uniform(1, 3, n))
+    args = (G, h, lb, ub, be._row_mode, be._G, be._bupper, be._blower)
+    new = _kernels.DAQP_NEW_H | _kernels.DAQP_NEW_BL
+    assert DAQP_INPUTS(*args, P, be._P_last) & new == new  # the first call: everything new
+    assert DAQP_INPUTS(*args, P, be._P_last) & new == 0
+    P[1, 1] = -0.0 if P[1, 1] == 0.0 else 0.0  # another value, or 0.0 -> -0.0: another bit
+    assert DAQP_INPUTS(*args, P, be._P_last) & new == _kernels.DAQP_NEW_H
+    lb[2] = -0.5
+    assert DAQP_INPUTS(*args, P, be._P_last) & new == _kernels.DAQP_NEW_BL
+    P[0, 1] = P[1, 0] = 1e-3  # not diagonal: always passed
+    for _ in range(2):
+        assert DAQP_INPUTS(*args, P, be._P_last) & new == _kernels.DAQP_NEW_H
+    P[0, 1] = P[1, 0] = -0.0  # diagonal again, but other bits than last time
+    assert DAQP_INPUTS(*args, P, be._P_last) & new == _kernels.DAQP_NEW_H
+    assert DAQP_INPUTS(*args, P, be._P_last) & new == 0
+
+
+@pytest.mark.parametrize("warm_start", [False, True])
+def test_daqp_skips_an_unchanged_p_bit_for_bit(warm_start):
+    """Passing P and blower only when they changed gives DAQP's answers bit for bit as passing
+    them every time (a Model fed everything each step; P changes now and then, as W does)."""
+    rng = np.random.default_rng(3)
+    P, q, G, h, lb, ub, _ = _filter_qp(rng)
+    m, nx = G.shape
+    be = DaqpBackend(nx, m, scale_rows=[m - 1], warm_start=warm_start)  # the filter's
+    buf = DaqpBackend(nx, m, scale_rows=[m - 1])  # the reference's inputs
+    import daqp
+
+    ref = daqp.Model()
+    ref_ready = False
+    n_skipped = n_solved = n_failed = 0
+    for k in range(300):
+        if k % 7 == 3:  # a new W
+            P[np.arange(6), np.arange(6)] = 2.0 * rng.uniform(1, 10)
+        if k % 40 == 10:
+            lb[:6] = -rng.uniform(1, 2, 6)
+        if k % 50 == 25:  # lb > ub: the update fails, the next step sets up anew
+            lb[0] = 3.0
+        elif lb[0] > 0:
+            lb[0] = -2.0
+        q[:6] = rng.normal(size=6) * 5.0
+        G[:7, :6] = rng.normal(size=(7, 6)) * 3.0
+        G[-1, :6] = rng.normal(size=6) * 10.0 ** rng.uniform(-5, 1)  # scaled or not
+        h[:] = rng.normal(size=m) * 8.0
+        h[6:12] = np.abs(h[6:12]) + 1.0
+        h[-1] = abs(h[-1])
+        n_skipped += be._P_last[:-1].tobytes() == P.tobytes()
+        x, status = be.solve(P, q, G, h, lb, ub)
+        # the reference: the same inputs, every one of them passed every step
+        flags = DAQP_INPUTS(G, h, lb, ub, buf._row_mode, buf._G, buf._bupper, buf._blower, P,
+                            buf._P_last)
+        Gd = buf._G if flags & _kernels.DAQP_SCALED else G
+        sense = np.zeros(nx + m, dtype=np.intc)
+        if ref_ready:
+            kw = {} if warm_start else {"sense": sense}
+            flag = ref.update(H=P, f=q, A=Gd, bupper=buf._bupper, blower=buf._blower, **kw)
+        else:
+            flag, _ = ref.setup(P, q, Gd, buf._bupper, buf._blower, sense)
+            ref.settings = be.options
+            ref_ready = flag >= 0
+        if flag < 0:
+            ref_ready = False
+            assert status.startswith("daqp:setup"), (k, status)
+            n_failed += 1
+            continue
+        x_ref, _, exitflag, _ = ref.solve()
+        if exitflag <= 0:
+            ref_ready = False
+            assert status == f"daqp:{exitflag}", k
+            continue
+        assert status == "solved", (k, status)
+        np.testing.assert_array_equal(x, x_ref, err_msg=str(k))
+        n_solved += 1
+    assert n_solved > 250 and n_skipped > 200  # P as last time in most steps
+    assert n_failed == 6
+    assert n_skipped > 200  # P was the same as last time in most steps
 
 
 def _filter_qp(rng, n_q=6, k=7):
