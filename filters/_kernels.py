@@ -70,6 +70,17 @@ _N_FINISH = len(FINISH_PARAMS)
 
 _D_FLOOR = 1e-3  # filters.admittance.D_FLOOR
 
+# The packed kernels (_build_packed, _finish_packed: what SafetyFilter._step_fast calls) take
+# the filter's arrays as three buffers instead of 20 arguments (each argument costs the call
+# ~60 ns): ``flat`` (the QPAssembler's arrays, filters.qp.FLAT_FIELDS), ``fp`` (float64: the
+# kernels' parameters, scratch and outputs) and ``ib`` (int64: this header, then the rows and
+# the spans of _finish_step). Made by pack_layout.
+IB_N, IB_NX, IB_M2, IB_NS, IB_NFAM, IB_NROWS, IB_GOAL, IB_PAS = range(8)  # sizes, layout
+IB_P, IB_Q, IB_A, IB_B, IB_R, IB_LB, IB_UB, IB_SW = range(8, 16)  # offsets in flat
+IB_PRM_B, IB_PF, IB_LIM, IB_WORK, IB_M, IB_D, IB_F = range(16, 23)  # offsets in fp
+IB_HEADER = 23
+_N_BUILD = len(BUILD_PARAMS)
+
 
 def _nanmin(m, v):
     """``min`` as numpy's ``minimum.reduce``: NaN propagates."""
@@ -442,6 +453,89 @@ def _finish_step(x, A, b, r, q_ref, q_nom, J, a, lb, ub, rows, sw, spans, pf, v_
     return OK
 
 
+def pack_layout(n: int, nx: int, m2: int, n_slack: int, n_fam: int, rows, spans, goal: int,
+                passivity: int, flat_offsets: dict) -> tuple[np.ndarray, dict[str, int], int]:
+    """``(ib, fp_offsets, fp_size)`` for the packed kernels: ``ib`` the int buffer (header,
+    ``rows``, ``spans`` flattened); the offsets in ``fp`` of ``prm_b`` (:data:`BUILD_PARAMS`),
+    ``pf`` (:data:`FINISH_PARAMS` then ``out``, 6 + ``n_fam``), ``limits`` (3, n), ``work``
+    (2 n + 11), ``M``, ``D`` (6,), ``F`` (12,: ``F_adm, F_tank``), each on a 64-byte boundary."""
+    sizes = {"prm_b": _N_BUILD, "pf": _N_FINISH + 6 + n_fam, "limits": 3 * n,
+             "work": 2 * n + 11, "M": 6, "D": 6, "F": 12}
+    fo, end = {}, 0
+    for name, size in sizes.items():
+        fo[name] = end
+        end += -(-size // 8) * 8
+    rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+    spans = np.asarray(spans, dtype=np.int64).reshape(-1)
+    head = np.zeros(IB_HEADER, dtype=np.int64)
+    head[[IB_N, IB_NX, IB_M2, IB_NS, IB_NFAM, IB_NROWS, IB_GOAL, IB_PAS]] = (
+        n, nx, m2, n_slack, n_fam, rows.size, goal, passivity)
+    head[[IB_P, IB_Q, IB_A, IB_B, IB_R, IB_LB, IB_UB, IB_SW]] = [
+        flat_offsets[k] for k in ("P", "q", "_A", "_b", "_r", "lb", "ub", "slack_weights")]
+    head[[IB_PRM_B, IB_PF, IB_LIM, IB_WORK, IB_M, IB_D, IB_F]] = [
+        fo[k] for k in ("prm_b", "pf", "limits", "work", "M", "D", "F")]
+    return np.concatenate([head, rows, spans]), fo, end
+
+
+def _build_packed(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos,
+                  wrench, v_a, flat, fp, ib, mode, q_ref, v_new, F_own):
+    """:func:`_build_step` with the filter's arrays taken from ``flat``, ``fp``, ``ib``
+    (:func:`pack_layout`): ``M, D`` and (modes 1, 2) ``F_adm, F_tank`` from ``fp``."""
+    n, nx, m2 = ib[IB_N], ib[IB_NX], ib[IB_M2]
+    o = ib[IB_P]
+    P = flat[o:o + nx * nx].reshape((nx, nx))
+    o = ib[IB_Q]
+    qv = flat[o:o + nx]
+    o = ib[IB_A]
+    A = flat[o:o + m2 * nx].reshape((m2, nx))
+    o = ib[IB_B]
+    b = flat[o:o + m2]
+    o = ib[IB_PRM_B]
+    prm = fp[o:o + _N_BUILD]
+    o = ib[IB_LIM]
+    jl = fp[o:o + 3 * n].reshape((3, n))
+    o = ib[IB_WORK]
+    work = fp[o:o + 2 * n + 11]
+    o = ib[IB_M]
+    M = fp[o:o + 6]
+    o = ib[IB_D]
+    D = fp[o:o + 6]
+    o = ib[IB_F]
+    F_adm = fp[o:o + 6]
+    F_tank = fp[o + 6:o + 12]
+    return _build_step(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel,
+                       goal_pos, wrench, F_adm, F_tank, v_a, M, D, jl, prm,
+                       ib[IB_GOAL:IB_GOAL + 2], mode, P, qv, A, b, q_ref, v_new, F_own, work)
+
+
+def _finish_packed(x, flat, fp, ib, q_ref, q_nom, J, v_new, q_safe):
+    """:func:`_finish_step` with the filter's arrays taken from ``flat``, ``fp``, ``ib``
+    (:func:`pack_layout`)."""
+    n, nx, m2, ns = ib[IB_N], ib[IB_NX], ib[IB_M2], ib[IB_NS]
+    n_fam, n_rows = ib[IB_NFAM], ib[IB_NROWS]
+    o = ib[IB_A]
+    A = flat[o:o + m2 * nx].reshape((m2, nx))
+    o = ib[IB_B]
+    b = flat[o:o + m2]
+    o = ib[IB_R]
+    r = flat[o:o + m2]
+    o = ib[IB_LB]
+    lb = flat[o:o + nx]
+    o = ib[IB_UB]
+    ub = flat[o:o + nx]
+    o = ib[IB_SW]
+    sw = flat[o:o + ns]
+    o = ib[IB_WORK]
+    a = fp[o:o + n]
+    o = ib[IB_PF]
+    pf = fp[o:o + _N_FINISH + 6 + n_fam]
+    rows = ib[IB_HEADER:IB_HEADER + n_rows]
+    o = IB_HEADER + n_rows
+    spans = ib[o:o + 2 * n_fam].reshape((n_fam, 2))
+    return _finish_step(x, A, b, r, q_ref, q_nom, J, a, lb, ub, rows, sw, spans, pf, v_new,
+                        q_safe)
+
+
 def _daqp_inputs(G, h, lb, ub, mode, Gs, bu, bl, P, P_last):
     """``DaqpBackend.solve``'s data for DAQP: ``bu = [min(ub, 1e30); h']``, ``bl = [max(lb,
     -1e30); -1e30]``, rows scaled by their norm where ``mode[i]`` is 1 (always) or 2 (only if the
@@ -633,8 +727,8 @@ def _barrier_minima(points, radii, obs_pos, q, scale, q_max, q_min, D_min, xi_s,
 
 
 def kernels():
-    """The compiled ``(_build_step, _finish_step, _daqp_inputs, _piqp_reduce, _piqp_expand,
-    _barrier_minima)``,
+    """The compiled ``(_build_packed, _finish_packed, _daqp_inputs, _piqp_reduce, _piqp_expand,
+    _barrier_minima)`` (``_build_step``, ``_finish_step`` compiled too, under their names),
     made on the first call: loaded from numba's on-disk cache, or compiled (seconds) the first
     time after an install or an edit of this file."""
     global _KERNELS
@@ -654,11 +748,15 @@ def kernels():
         g = globals()
         g["_nanmin"] = numba.njit(f8(f8, f8), inline="always", **jit)(_nanmin)
         g["_inverse_apply"] = numba.njit(b1(m2, v, f8, v), **jit)(_inverse_apply)
-        build = numba.njit(
+        g["_build_step"] = numba.njit(
             i8(f8, f8, v, v, v, m2, m2, m3, v, v, v, v, v, v, v, v, v, v, m2, v, iv, i8,
-               m2, v, m2, v, v, v, v, v), **jit)(_build_step)
-        finish = numba.njit(
-            i8(v, m2, v, v, v, v, m2, v, v, v, iv, v, im, v, v, v), **jit)(_finish_step)
+               m2, v, m2, v, v, v, v, v), inline="always", **jit)(_build_step)
+        g["_finish_step"] = numba.njit(i8(v, m2, v, v, v, v, m2, v, v, v, iv, v, im, v, v, v),
+                                       inline="always", **jit)(_finish_step)
+        build = numba.njit(
+            i8(f8, f8, v, v, v, m2, m2, m3, v, v, v, v, v, v, v, v, iv, i8, v, v, v),
+            **jit)(_build_packed)
+        finish = numba.njit(i8(v, v, v, iv, v, v, m2, v, v), **jit)(_finish_packed)
         daqp = numba.njit(i8(m2, v, v, v, iv, m2, v, v, m2, v), **jit)(_daqp_inputs)
         reduce = numba.njit(t.UniTuple(i8, 2)(m2, v, m2, v, v, v, iv, v, v, v, v, v, v, iv, iv),
                             **jit)(_piqp_reduce)

@@ -538,39 +538,50 @@ class SafetyFilter:
         return q_safe.copy()
 
     def _fast_arrays(self, asm: QPAssembler) -> tuple:
-        """The compiled kernels' arguments for the assembler ``asm`` (its arrays, the layout and
-        the parameters as arrays, scratch buffers), made once per assembler (its arrays are
-        never rebound)."""
+        """The compiled kernels' arguments for the assembler ``asm``: its flat buffer, the
+        filter's buffer ``fp`` (the parameters, scratch and outputs) and the int buffer ``ib``
+        (:func:`filters._kernels.pack_layout`), and views of ``fp`` for the Python code; made
+        once per assembler (its arrays are never rebound)."""
         cfg = self.config
         L = asm.layout
         n = self.n
         obs, jl, goal = (self.barriers[k] for k in ("obstacle", "joint_limits", "goal"))
         adm = self.admittance
-        lay = np.array([-1 if L.goal is None else L.goal.start,
-                        -1 if L.passivity is None else L.passivity], dtype=np.int64)
+        spans = [(-1, -1) if span is None else span for _, span in asm._slack_spans]
+        ib, off, size = _kernels.pack_layout(
+            n, L.nx, asm._A.shape[0], asm.slack_weights.shape[0], len(spans),
+            asm._soft_row_list + asm._hard_row_list, spans,
+            -1 if L.goal is None else L.goal.start, -1 if L.passivity is None else L.passivity,
+            asm.flat_offsets)
+        fp = np.zeros(size)
+
+        def view(name, length):
+            return fp[off[name]: off[name] + length]
+
         values = {"dt": cfg.dt, "xi_s": obs.xi_s, "D_min": obs.D_min, "alpha_obstacle": obs.alpha,
                   "alpha_joint_limits": jl.alpha, "xi_p": goal.xi_p, "alpha_goal": goal.alpha,
                   "K_rep": adm.K_rep, "D_star": adm.D_star, "dls_threshold": adm.dls_threshold,
                   "dls_damping": adm.dls_damping, "kappa": cfg.kappa, "W_max": cfg.W_max,
                   "T": math.nan, "eps": self.tank.eps, "goal_task": float(cfg.goal_task),
                   "stale_detection": float(cfg.wrench_stale_steps != 0)}
-        prm_build = np.array([values[k] for k in _kernels.BUILD_PARAMS])
+        prm_build = view("prm_b", len(_kernels.BUILD_PARAMS))
+        prm_build[:] = [values[k] for k in _kernels.BUILD_PARAMS]
         values = {"residual_tol": cfg.residual_tol, "use_tank": float(cfg.use_tank),
                   "eps": cfg.eps, "T": math.nan, "T_max": self.tank.T_max,
                   "anti_windup": float(cfg.anti_windup), "dropout": 0.0,
                   "slack_weight_sum": asm.slack_weight_sum, "W": math.nan}
         n_prm = len(_kernels.FINISH_PARAMS)
-        pf = np.empty(n_prm + 6 + len(asm._slack_spans))  # prm then out (_kernels._finish_step)
+        pf = view("pf", n_prm + 6 + len(spans))  # prm then out (_kernels._finish_step)
         prm_finish, fo = pf[:n_prm], pf[n_prm:]
         prm_finish[:] = [values[k] for k in _kernels.FINISH_PARAMS]
-        limits = np.array([jl.q_min, jl.q_max, jl._scale])
-        spans = np.array([(-1, -1) if span is None else span for _, span in asm._slack_spans],
-                         dtype=np.int64).reshape(-1, 2)
+        view("limits", 3 * n)[:] = np.array([jl.q_min, jl.q_max, jl._scale]).ravel()
+        M, D = view("M", 6), view("D", 6)
+        M[:], D[:] = adm.M, adm.D  # constant gains (a schedule's: copied in each step)
+        work = view("work", 2 * n + 11)  # a (n), F_rep (3), jv (n), out (8)
         names = tuple(name for name, _ in asm._slack_spans)
-        return (asm, (asm.P, asm.q, asm._A, asm._b, asm._r, asm.lb, asm.ub, asm.slack_weights),
-                lay, prm_build, pf, prm_finish, limits, spans, _slack_dict(names),
-                np.array(asm._soft_row_list + asm._hard_row_list, dtype=np.int64),
-                *_build_scratch(n), fo)
+        return (asm, asm._flat, fp, ib, prm_build, prm_finish, fo, _slack_dict(names),
+                work[:n], work[n:n + 3], work[n + 3:2 * n + 3], work[2 * n + 3:], M, D,
+                view("F", 12), adm.M, adm.D)
 
     def _step_fast(self, state, q_nom, t_start) -> np.ndarray | None:
         """:meth:`step` for the standard barriers through the compiled kernels
@@ -587,13 +598,14 @@ class SafetyFilter:
         if asm is None:
             asm = self._layout_for(k)
         fx = self._fast
-        if fx is None or fx[0] is not asm:
-            fx = self._fast = self._fast_arrays(asm)
-        (_, (P, qv, A, b, r, lb, ub, sw), lay, prm_b, pf, prm_f, limits, spans, slack_dict, rows,
-         work, a, F_rep, jv, so, fo) = fx
-        build, finish = _KERNELS[0], _KERNELS[1]
         adm = self.admittance
-        M, D = (adm.M, adm.D) if adm.schedule is None else adm.gains(state.t)
+        if fx is None or fx[0] is not asm or fx[15] is not adm.M or fx[16] is not adm.D:
+            fx = self._fast = self._fast_arrays(asm)  # a new assembler (or new gains)
+        (_, flat, fp, ib, prm_b, prm_f, fo, slack_dict, a, F_rep, jv, so, fM, fD, F_given, _,
+         _) = fx
+        build, finish = _KERNELS[0], _KERNELS[1]
+        if adm.schedule is not None:
+            fM[:], fD[:] = adm.gains(state.t)
         T_before = self.tank.energy
         prm_b[13] = T_before
         n = self.n
@@ -606,9 +618,8 @@ class SafetyFilter:
             try:
                 code = build(state.t, state.dt, q_nom, state.q, state.p, J, points,
                              state.point_jacobians, state.point_radii, state.obstacle_pos,
-                             state.obstacle_vel, state.goal_pos, state.wrench, F_adm, F_tank,
-                             adm.v_a, M, D, limits, prm_b, lay, mode, P, qv, A, b, q_ref, v_new,
-                             F_own, work)
+                             state.obstacle_vel, state.goal_pos, state.wrench, adm.v_a, flat, fp,
+                             ib, mode, q_ref, v_new, F_own)
             except TypeError:  # another type or layout (no such compiled signature)
                 if mode != _kernels.MODE_FULL:
                     raise  # the same arrays passed the first call
@@ -617,9 +628,12 @@ class SafetyFilter:
                 break
             if code == _kernels.NEED_WRENCH:  # a dropout or stale detection: the Python way
                 F_adm, F_tank, dropout = self._wrench(state)
+                F_given[:6], F_given[6:] = F_adm, F_tank
                 mode = _kernels.MODE_GIVEN_F
             elif code == _kernels.NEED_DLS:  # J not square or near a singularity: the SVD
                 jv[:] = dls_solve(J, v_new, adm.dls_threshold, adm.dls_damping)
+                if mode == _kernels.MODE_FULL:  # the sample the kernel took, given from now on
+                    F_given[:6], F_given[6:] = F_own, F_own
                 mode = _kernels.MODE_GIVEN_F_JV
             else:  # bad input: only on the first call, nothing changed yet
                 return None
@@ -654,8 +668,7 @@ class SafetyFilter:
             prm_f[6] = dropout
             prm_f[8] = W
             try:
-                code = finish(x, A, b, r, q_ref, q_nom, J, a, lb, ub, rows, sw, spans, pf, v_new,
-                              q_safe)
+                code = finish(x, flat, fp, ib, q_ref, q_nom, J, v_new, q_safe)
             except TypeError:
                 code = _kernels.NOT_ACCEPTED
         if code != _kernels.OK:  # the answer is not used as it is: the Python path decides
@@ -717,13 +730,6 @@ class SafetyFilter:
             wrench_dropout=False, n_qp_failures=self.n_qp_failures)
         self.last_report.step_time_s = time.perf_counter() - t_start
         return q_safe.copy()
-
-
-def _build_scratch(n: int) -> tuple[np.ndarray, ...]:
-    """``(work, a, F_rep, jv, out)``: the build kernel's scratch ``work`` (2 n + 11,) and its
-    views ``a`` (n,), ``F_rep`` (3,), ``jv`` (n,), ``out`` (8,) (``_kernels._build_step``)."""
-    work = np.empty(2 * n + 11)
-    return work, work[:n], work[n:n + 3], work[n + 3:2 * n + 3], work[2 * n + 3:]
 
 
 def _slack_dict(names: tuple[str, ...]):

@@ -101,6 +101,10 @@ class QPLayout:
                         passivity=pas, families=tuple(fams))
 
 
+#: QPAssembler's arrays in its flat buffer, in this order
+FLAT_FIELDS = ("P", "q", "_A", "_b", "_r", "lb", "ub", "slack_weights")
+
+
 class QPAssembler:
     """Preallocated ``P, q, G, h, lb, ub`` and the one ``qpsolvers.Problem`` over them.
 
@@ -114,22 +118,39 @@ class QPAssembler:
         self._slack_weight_map = dict(slack_weights)
         nx = L.nx
         m = L.n_rows
-        self.P = np.zeros((nx, nx))
-        self.q = np.zeros(nx)
+        # every array a contiguous view into one buffer, each starting on a 64-byte boundary
+        # (the compiled fast path takes the buffer and FLAT_FIELDS' offsets as one argument)
+        sizes = {"P": nx * nx, "q": nx, "_A": (m + 2 * nx) * nx, "_b": m + 2 * nx,
+                 "_r": m + 2 * nx, "lb": nx, "ub": nx, "slack_weights": L.n_slack}
+        offsets, end = {}, 0
+        for name in FLAT_FIELDS:
+            offsets[name] = end
+            end += -(-sizes[name] // 8) * 8
+        self._flat = np.zeros(end)
+        #: offset of each array of FLAT_FIELDS in ``_flat`` (float64 entries)
+        self.flat_offsets = offsets
+
+        def view(name, shape):
+            o = offsets[name]
+            return self._flat[o: o + sizes[name]].reshape(shape)
+
+        self.P = view("P", (nx, nx))
+        self.q = view("q", (nx,))
         # G and h are the top of a stacked system [G; -I; I] x <= [h; -lb; ub]: the solution
         # check is then one matrix-vector product (:meth:`check`). G, h stay contiguous arrays.
-        self._A = np.zeros((m + 2 * nx, nx))
-        self._b = np.zeros(m + 2 * nx)
+        self._A = view("_A", (m + 2 * nx, nx))
+        self._b = view("_b", (m + 2 * nx,))
         self._A[m: m + nx] = -np.eye(nx)
         self._A[m + nx:] = np.eye(nx)
-        self._r = np.zeros(m + 2 * nx)
+        self._r = view("_r", (m + 2 * nx,))
         self.G = self._A[:m]
         self.h = self._b[:m]
-        self.lb = np.zeros(nx)
-        self.ub = np.full(nx, np.inf)
+        self.lb = view("lb", (nx,))
+        self.ub = view("ub", (nx,))
+        self.ub[:] = np.inf
         self._b[m + nx:] = np.inf
         self._diag_q = np.arange(L.n)
-        self.slack_weights = np.zeros(L.n_slack)
+        self.slack_weights = view("slack_weights", (L.n_slack,))
         for name, rows, cols in L.families:
             if cols is None:
                 continue

@@ -397,3 +397,68 @@ def test_piqp_expand_rebuilds_the_slacks():
         if c >= 0 and c not in be._cols[:nr]:
             assert x[c] == max(0.0, G[i, :6] @ x[:6] - h[i]) or abs(
                 x[c] - max(0.0, G[i, :6] @ x[:6] - h[i])) < 1e-12
+
+
+@pytest.mark.parametrize("name", ["default", "goal_alphas", "qdd_hard_obstacle", "piqp"])
+def test_packed_kernels_equal_the_unpacked_bit_for_bit(name):
+    """_build_packed and _finish_packed (the filter's three buffers) against _build_step and
+    _finish_step given the same arrays one by one: every output the same bit for bit."""
+    f = SafetyFilter(**CONFIGS[name])
+    n_checked = 0
+    for s, q_nom in _states(8, 80):
+        f.step(s, q_nom)
+        if f._fast is None:
+            continue
+        asm, flat, fp, ib = f._fast[:4]
+        h = {k: int(ib[getattr(_kernels, k)]) for k in dir(_kernels)
+             if k.startswith("IB_") and k != "IB_HEADER"}
+        nx, m2, n = h["IB_NX"], h["IB_M2"], f.n
+
+        def views(flat, fp, h=h, nx=nx, m2=m2, n=n, ib=ib):
+            def v(buf, key, size):
+                return buf[h[key]: h[key] + size]
+            return dict(P=v(flat, "IB_P", nx * nx).reshape(nx, nx), qv=v(flat, "IB_Q", nx),
+                        A=v(flat, "IB_A", m2 * nx).reshape(m2, nx), b=v(flat, "IB_B", m2),
+                        r=v(flat, "IB_R", m2), lb=v(flat, "IB_LB", nx), ub=v(flat, "IB_UB", nx),
+                        sw=v(flat, "IB_SW", h["IB_NS"]),
+                        prm=v(fp, "IB_PRM_B", len(_kernels.BUILD_PARAMS)),
+                        pf=v(fp, "IB_PF", len(_kernels.FINISH_PARAMS) + 6 + h["IB_NFAM"]),
+                        jl=v(fp, "IB_LIM", 3 * n).reshape(3, n), work=v(fp, "IB_WORK", 2 * n + 11),
+                        M=v(fp, "IB_M", 6), D=v(fp, "IB_D", 6), Fa=v(fp, "IB_F", 6),
+                        Ft=fp[h["IB_F"] + 6: h["IB_F"] + 12])
+
+        flat2, fp2 = flat.copy(), fp.copy()
+        outs = [tuple(np.empty(k) for k in (n, 6, 6)) for _ in range(2)]
+        w2 = views(flat2, fp2)
+        lay = ib[_kernels.IB_GOAL: _kernels.IB_GOAL + 2]
+        st = (s.t, s.dt, q_nom, s.q, s.p, s.J, s.points, s.point_jacobians, s.point_radii,
+              s.obstacle_pos, s.obstacle_vel, s.goal_pos, s.wrench)
+        v_a = f.admittance.v_a.copy()
+        c1 = BUILD(*st, v_a, flat, fp, ib, 0, *outs[0])
+        c2 = _kernels._build_step(*st, w2["Fa"], w2["Ft"], v_a, w2["M"], w2["D"], w2["jl"],
+                                  w2["prm"], lay, 0, w2["P"], w2["qv"], w2["A"], w2["b"],
+                                  *outs[1], w2["work"])
+        assert c1 == c2
+        assert flat.tobytes() == flat2.tobytes() and fp.tobytes() == fp2.tobytes()
+        if c1 != _kernels.OK:  # then the outputs are not written
+            continue
+        for u, w in zip(*outs, strict=True):
+            assert u.tobytes() == w.tobytes()
+        x, status = f.backend.solve(asm.problem)
+        if status not in ("found", "solved"):
+            continue
+        q_safe = [np.empty(n), np.empty(n)]
+        q_ref, v_new = outs[0][:2]
+        v_new2 = v_new.copy()
+        d1 = FINISH(x, flat, fp, ib, q_ref, q_nom, s.J, v_new, q_safe[0])
+        nrl, nf = h["IB_NROWS"], h["IB_NFAM"]
+        rows = ib[_kernels.IB_HEADER: _kernels.IB_HEADER + nrl]
+        spans = ib[_kernels.IB_HEADER + nrl: _kernels.IB_HEADER + nrl + 2 * nf].reshape(nf, 2)
+        d2 = _kernels._finish_step(x, w2["A"], w2["b"], w2["r"], q_ref, q_nom, s.J,
+                                   w2["work"][:n], w2["lb"], w2["ub"], rows, w2["sw"], spans,
+                                   w2["pf"], v_new2, q_safe[1])
+        assert d1 == d2
+        for u, w in [(flat, flat2), (fp, fp2), (v_new, v_new2), tuple(q_safe)]:
+            assert u.tobytes() == w.tobytes()
+        n_checked += 1
+    assert n_checked > 15
