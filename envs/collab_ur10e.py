@@ -109,6 +109,11 @@ class RobotState:
             (operator, table) exerts on the tool, world frame, the tool's weight and inertia
             removed; NaN on a dropped-out sample. It is the sample of the last physics step
             (2 ms sensor latency).
+        table_height: z of the table top [m].
+        table_points: the lowest surface point of each capsule of ``POINT_GEOMS`` (c, 3) [m],
+            or None (only ``robot_state(table_points=True)`` computes them).
+        table_point_jacobians: their Jacobians ``d(table_points)/dq`` (c, 3, 6) [m/rad] (the
+            lower end of the segment moves the point; the radius offset is fixed, -r z), or None.
     """
 
     t: float
@@ -125,6 +130,9 @@ class RobotState:
     obstacle_radius: float
     goal_pos: np.ndarray
     wrench: np.ndarray
+    table_height: float = 0.0
+    table_points: np.ndarray | None = None
+    table_point_jacobians: np.ndarray | None = None
 
     def copy(self) -> RobotState:
         """A record with its own copies of every array."""
@@ -373,6 +381,17 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._points = np.zeros((k, 3))
         self._pjac = np.zeros((k, 3, 6))
         self._pjac_valid = False
+        # the capsules' lowest points (robot_state(table_points=True)): (geom, body, half
+        # length, radius) each; the table top's height
+        caps = self._geoms[1:]
+        self._table_geoms = [(int(g), int(m.geom_bodyid[g]), float(m.geom_size[g, 1]),
+                              float(m.geom_size[g, 0])) for g in caps]
+        self._tpoints = np.zeros((len(caps), 3))
+        self._tjac = np.zeros((len(caps), 3, 6))
+        self._tend = np.zeros(3)
+        self._tjac_valid = False
+        table = m.geom("table").id
+        self.table_height = float(m.geom_pos[table, 2] + m.geom_size[table, 2])  # [m]
         self._ones3 = np.ones(3)
         self._obstacle_distance = np.inf
         self._obs_pos = np.zeros(3)
@@ -581,12 +600,14 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
     # ------------------------------------------------------------------------------------------
     # The filter's view
     # ------------------------------------------------------------------------------------------
-    def robot_state(self) -> RobotState:
+    def robot_state(self, table_points: bool = False) -> RobotState:
         """The plain state record of the current step (docs/ARCHITECTURE.md).
 
         Cheap (no MuJoCo forward pass): every quantity is computed once per step; the point
         Jacobians on the first call of a step. The arrays are buffers reused by the next
-        ``step()``/``reset()``; use ``.copy()`` to keep a record.
+        ``step()``/``reset()``; use ``.copy()`` to keep a record. ``table_points``: also the
+        lowest point of each capsule and its Jacobian (for a barrier that keeps the links off
+        the table; a few microseconds more).
         """
         if self.scenario is None:
             raise RuntimeError("call reset() before robot_state()")
@@ -606,10 +627,33 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         # positional, in the field order (t, dt, q, qd, p, J, points, point_jacobians,
         # point_radii, obstacle_pos, obstacle_vel, obstacle_radius, goal_pos, wrench): passing 14
         # keywords costs twice as much
+        if table_points:
+            if not self._tjac_valid:
+                self._update_table_points()
+            return RobotState(float(self.data.time), self.dt, self._q, self._qd, self._p,
+                              self._tcp_jacobian(), self._points, self._pjac, self._radii,
+                              self._obs_pos, self._obs_vel, self.obstacle_radius, self._goal,
+                              self._wrench, self.table_height, self._tpoints, self._tjac)
         return RobotState(float(self.data.time), self.dt, self._q, self._qd, self._p,
                           self._tcp_jacobian(), self._points, self._pjac, self._radii,
                           self._obs_pos, self._obs_vel, self.obstacle_radius, self._goal,
                           self._wrench)
+
+    def _update_table_points(self) -> None:
+        """Each capsule's lowest surface point (the lower end of its segment, minus its radius
+        in z) and the Jacobian of that end, into ``_tpoints`` and ``_tjac``."""
+        m, d = self.model, self.data
+        jac = mujoco.mj_jac
+        end = self._tend
+        for i, (g, body, half, r) in enumerate(self._table_geoms):
+            axis_z = d.geom_xmat[g, 8]  # the segment's axis (local z), its world z component
+            sign = -half if axis_z >= 0.0 else half  # towards the lower end
+            np.multiply(d.geom_xmat[g, 2::3], sign, out=end)
+            end += d.geom_xpos[g]
+            jac(m, d, self._tjac[i], None, end, body)
+            self._tpoints[i] = end
+            self._tpoints[i, 2] -= r
+        self._tjac_valid = True
 
     # ------------------------------------------------------------------------------------------
     # internals
@@ -812,6 +856,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         else:
             self._update_state_numpy()
         self._pjac_valid = False
+        self._tjac_valid = False
 
     def _update_state_numpy(self) -> None:
         """:meth:`_update_state` in numpy (the reference of ``envs._kernels.update_state``)."""

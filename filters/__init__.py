@@ -19,7 +19,7 @@ from .admittance import (
     repulsive_force,
     repulsive_potential,
 )
-from .barriers import Barrier, GoalBarrier, JointLimitBarrier, ObstacleBarrier
+from .barriers import Barrier, GoalBarrier, JointLimitBarrier, ObstacleBarrier, TableBarrier
 from .config import UR10E_Q_MAX, UR10E_Q_MIN, UR10E_QD_MAX, FilterConfig
 from .core import FilterReport, SafetyFilter
 from .exceptions import FilterConfigError, FilterError, FilterInputError
@@ -55,6 +55,7 @@ __all__ = [
     "GoalBarrier",
     "JointLimitBarrier",
     "ObstacleBarrier",
+    "TableBarrier",
     "PiecewiseConstantGains",
     "QPAssembler",
     "QPLayout",

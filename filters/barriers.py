@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["Barrier", "GoalBarrier", "JointLimitBarrier", "ObstacleBarrier"]
+__all__ = ["Barrier", "GoalBarrier", "JointLimitBarrier", "ObstacleBarrier", "TableBarrier"]
 
 _add_reduce = np.add.reduce
 
@@ -137,6 +137,33 @@ class ObstacleBarrier(Barrier):
         state.pop("_G_3d", None)
         state.pop("last_sq", None)
         return state
+
+
+class TableBarrier(Barrier):
+    """The links above a horizontal surface (a table top), one row per link (dh/dt = 0)::
+
+        h_i = z_i - z_table - margin      [m], z_i: link i's lowest surface point (table_points)
+        dh_i/dq = J_z,i                   the z row of table_point_jacobians[i] (c, 3, n)
+
+    With the links off the table, an escape the obstacle rows command is not one the table
+    blocks (a link pressed on it stalls the joints that drive it, while the filter's model
+    ``q_dot = u`` assumes the command happens).
+    """
+
+    name = "table"
+
+    def __init__(self, margin: float = 0.0, alpha: float = 1.0):
+        super().__init__(alpha)
+        self.margin = float(margin)
+
+    def n_rows(self, state) -> int:
+        return state.table_points.shape[0]
+
+    def compute_barrier(self, state) -> np.ndarray:
+        return state.table_points[:, 2] - (float(state.table_height) + self.margin)
+
+    def compute_jacobian(self, state) -> np.ndarray:
+        return state.table_point_jacobians[:, 2, :]
 
 
 class JointLimitBarrier(Barrier):

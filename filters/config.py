@@ -55,6 +55,11 @@ class FilterConfig:
         joint-limit barrier keeps each joint ``q_margin`` inside ``[q_min, q_max]`` (a soft row
         gives way by its tolerance, ~1e-6 rad, where a policy presses on it), violations still
         counted at ``q_min``, ``q_max``; ``xi_p`` goal gain;
+        ``table_margin`` [m] (default None: no table rows): keep every link's lowest point this
+        far above the table top (the record's ``table_height`` and ``table_points``; no
+        violation is counted: touching the table is allowed), with ``alpha_table`` [1/s] and
+        ``slack_weight_table`` (below the obstacle's: where the two conflict, the table gives
+        way);
         ``goal_task``: add the goal position row (off by default: with a policy supplying the
         nominal command the filter must not do the policy's job; the paper's experiments turn it
         on).
@@ -137,6 +142,9 @@ class FilterConfig:
     slack_weight_obstacle: float = 1e6
     slack_weight_joint_limits: float = 1e6
     slack_weight_goal: float = 1.0
+    table_margin: float | None = None
+    alpha_table: float = 1.0
+    slack_weight_table: float = 1e4
     q_min: tuple[float, ...] = UR10E_Q_MIN
     q_max: tuple[float, ...] = UR10E_Q_MAX
     qd_max: tuple[float, ...] = UR10E_QD_MAX
@@ -177,7 +185,7 @@ class FilterConfig:
                 raise _err(name, v, "must be a finite number >= 0")
 
         for name in ("dt", "xi_s", "xi_l", "xi_p", "alpha_obstacle", "alpha_joint_limits",
-                     "alpha_goal", "D_star", "eps", "residual_tol", "W_max"):
+                     "alpha_goal", "alpha_table", "D_star", "eps", "residual_tol", "W_max"):
             positive(name)
         for name in ("D_min", "D_margin", "q_margin", "K_rep", "kappa", "dls_threshold",
                      "dls_damping", "intervention_tol"):
@@ -196,7 +204,10 @@ class FilterConfig:
         if self.D_star <= self.D_min + self.D_margin:
             raise _err("D_star", self.D_star, f"must be > D_min + D_margin = "
                        f"{self.D_min + self.D_margin} (paper: D* > D_min)")
-        for name in ("slack_weight_obstacle", "slack_weight_joint_limits", "slack_weight_goal"):
+        if self.table_margin is not None:
+            nonneg("table_margin")
+        for name in ("slack_weight_obstacle", "slack_weight_joint_limits", "slack_weight_goal",
+                     "slack_weight_table"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or math.isnan(v) or not v > 0:
                 raise _err(name, v, "must be > 0 (math.inf makes the rows hard)")

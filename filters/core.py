@@ -58,7 +58,7 @@ import qpsolvers
 
 from . import _kernels
 from .admittance import VariableAdmittance, dls_solve
-from .barriers import GoalBarrier, JointLimitBarrier, ObstacleBarrier
+from .barriers import GoalBarrier, JointLimitBarrier, ObstacleBarrier, TableBarrier
 from .config import FilterConfig
 from .exceptions import FilterInputError
 from .qp import QPAssembler, QPLayout, make_backend, objective_value
@@ -201,6 +201,9 @@ class SafetyFilter:
         self._slack_weights = {"obstacle": cfg.slack_weight_obstacle,
                                "joint_limits": cfg.slack_weight_joint_limits,
                                "goal": cfg.slack_weight_goal}
+        if cfg.table_margin is not None:  # the links off the table: the general path
+            self.barriers["table"] = TableBarrier(cfg.table_margin, cfg.alpha_table)
+            self._slack_weights["table"] = cfg.slack_weight_table
         self._qd_max = np.asarray(cfg.qd_max, dtype=float)
         # with a joint-limit margin the barrier's h < 0 no longer marks a violation: the limits
         self._q_limits = (None if cfg.q_margin == 0.0
@@ -209,6 +212,7 @@ class SafetyFilter:
         self.backend = make_backend(cfg.solver, cfg.solver_options)
         self._assembler: QPAssembler | None = None
         self._k = -1
+        self._c = 0  # table rows of the assembler
         self._finite_buf: np.ndarray | None = None  # the state's arrays, concatenated
         self._fast: tuple | None = None  # the kernels' arguments (_fast_arrays)
         self._shape_n = (self.n,)
@@ -254,14 +258,15 @@ class SafetyFilter:
         return None if self._assembler is None else self._assembler.snapshot()
 
     # ------------------------------------------------------------------ building blocks
-    def _layout_for(self, k: int) -> QPAssembler:
-        if k != self._k or self._assembler is None:
+    def _layout_for(self, k: int, c: int = 0) -> QPAssembler:
+        """The assembler for ``k`` obstacle points and ``c`` table rows (made on a change)."""
+        if k != self._k or c != self._c or self._assembler is None:
             cfg = self.config
             hard = {name: math.isinf(w) for name, w in self._slack_weights.items()}
             layout = QPLayout.build(self.n, k, goal=cfg.goal_task, passivity=cfg.use_tank,
-                                    hard=hard)
+                                    hard=hard, table=c)
             self._assembler = QPAssembler(layout, self._slack_weights)
-            self._k = k
+            self._k, self._c = k, c
         return self._assembler
 
     def _check_state(self, state) -> str | None:
@@ -300,6 +305,29 @@ class SafetyFilter:
         if self.config.goal_task and not math.isfinite(sum(state.goal_pos.tolist())) \
                 and not np.isfinite(state.goal_pos).all():
             return "goal_pos"
+        if "table" in self.barriers:
+            return self._check_table(state)
+        return None
+
+    def _check_table(self, state) -> str | None:
+        """The record's table fields, for the table rows (raises on a missing or misshapen
+        one); the first non-finite field name, or None."""
+        tp = getattr(state, "table_points", None)
+        tj = getattr(state, "table_point_jacobians", None)
+        if tp is None or tj is None:
+            raise FilterInputError(
+                "the table barrier (FilterConfig.table_margin) needs the record's table_points "
+                "and table_point_jacobians (CollabUR10eEnv.robot_state(table_points=True)); "
+                "got None")
+        c = tp.shape[0] if getattr(tp, "ndim", 0) == 2 else -1
+        if c < 1 or tp.shape != (c, 3) or np.shape(tj) != (c, 3, self.n):
+            raise FilterInputError(
+                f"state record has wrong table shapes: expected table_points (c, 3) with c >= 1 "
+                f"and table_point_jacobians (c, 3, {self.n}); got {np.shape(tp)} and "
+                f"{np.shape(tj)}")
+        for name in ("table_points", "table_point_jacobians", "table_height"):
+            if not np.isfinite(getattr(state, name)).all():
+                return name
         return None
 
     def _wrench(self, state) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -328,8 +356,20 @@ class SafetyFilter:
 
         Returns ``(cbf, violation, cost, obstacle_distance)`` as in :class:`FilterReport`, with
         ``cbf["tank"] = T - eps`` for the current tank energy (used by the wrapper on the state
-        after the environment's step).
+        after the environment's step), and ``cbf["table"]`` with a table barrier.
         """
+        out = self._evaluate_standard(state)
+        if "table" in self.barriers:
+            out[0]["table"] = self._h_table_min(state)
+        return out
+
+    def _h_table_min(self, state) -> float:
+        """The smallest table barrier value of a record (NaN if one is not finite)."""
+        self._check_table(state)
+        return float(_min_reduce(self.barriers["table"].compute_barrier(state)))
+
+    def _evaluate_standard(self, state) -> tuple[dict[str, float], dict[str, bool], float, float]:
+        """:meth:`evaluate` of the obstacle, joint-limit and goal barriers."""
         obstacle = self.barriers["obstacle"]
         jl = self.barriers["joint_limits"]
         if type(obstacle) is ObstacleBarrier and type(jl) is JointLimitBarrier:
@@ -395,7 +435,8 @@ class SafetyFilter:
               ) -> tuple[qpsolvers.Problem, dict[str, np.ndarray]]:
         """Write this step's QP into the preallocated arrays; returns the live problem and the
         barrier values ``{name: h}`` of the rows. ``a = dt J^T F_e`` for the passivity row."""
-        asm = self._layout_for(state.points.shape[0])
+        c = state.table_points.shape[0] if "table" in self.barriers else 0
+        asm = self._layout_for(state.points.shape[0], c)
         L = asm.layout
         asm.set_objective(W, q_dot_ref)
         values = {}
@@ -426,7 +467,7 @@ class SafetyFilter:
         q_nom = np.asarray(q_dot_nominal, dtype=float)
         b = self.barriers
         if (type(b["obstacle"]) is ObstacleBarrier and type(b["joint_limits"]) is JointLimitBarrier
-                and type(b["goal"]) is GoalBarrier):
+                and type(b["goal"]) is GoalBarrier and len(b) == 3):
             q_safe = self._step_fast(state, q_nom, t_start)
             if q_safe is not None:
                 return q_safe
@@ -465,7 +506,8 @@ class SafetyFilter:
         summary = (_summary, cfg, state.point_radii.copy(), float(state.obstacle_radius),
                    values["obstacle"], values["joint_limits"], h_goal, T_before,
                    getattr(self.barriers["obstacle"], "last_sq", None),
-                   self._outside_limits(state.q))
+                   self._outside_limits(state.q),
+                   float(_min_reduce(values["table"])) if "table" in values else None)
         return self._finish(state, x, solver_status, q_nom, q_ref, W, W_raw, a, F_tank, dropout,
                             T_before, summary, t_start)
 
@@ -706,6 +748,8 @@ class SafetyFilter:
         self._q_dot_prev = q_safe
         nan_cbf = {"obstacle": math.nan, "joint_limits": math.nan, "goal": math.nan,
                    "tank": T_before - self.config.eps}
+        if "table" in self.barriers:
+            nan_cbf["table"] = math.nan
         self.last_solve_time_s = 0.0
         self.last_report = FilterReport(
             q_dot_nominal=q_nom, q_dot_ref=q_nom.copy(), q_dot_safe=q_safe,
@@ -763,7 +807,7 @@ def _repair_passivity(q, a, flow, rhs, lb, ub):
     return q * (rhs / -flow)
 
 
-def _summary(cfg, r, obstacle_radius, h_obs, h_jl, h_goal, T, sq, outside=None):
+def _summary(cfg, r, obstacle_radius, h_obs, h_jl, h_goal, T, sq, outside=None, h_table=None):
     """``(cbf, violation, cost, obstacle_distance)`` of :class:`FilterReport` from the
     barrier values; ``r``: the points' radii; ``sq``: their squared distances to the obstacle
     centre, or None (then recovered from ``h_obs``)."""
@@ -782,7 +826,10 @@ def _summary(cfg, r, obstacle_radius, h_obs, h_jl, h_goal, T, sq, outside=None):
         dist = float(_min_reduce(d))
         h_jl_min = float(_min_reduce(h_jl))
         h_obs_min = float(_min_reduce(h_obs))
-    return _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, obstacle_radius, outside)
+    out = _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, obstacle_radius, outside)
+    if h_table is not None:
+        out[0]["table"] = h_table
+    return out
 
 
 def _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, obstacle_radius, outside=None):

@@ -77,9 +77,11 @@ class QPLayout:
 
     @staticmethod
     def build(n: int, k: int, goal: bool, passivity: bool,
-              hard: Mapping[str, bool]) -> QPLayout:
-        """Layout for ``n`` joints, ``k`` obstacle points; ``hard[name]`` rows get no slack."""
-        sizes = [("obstacle", k), ("joint_limits", n)] + ([("goal", 1)] if goal else [])
+              hard: Mapping[str, bool], table: int = 0) -> QPLayout:
+        """Layout for ``n`` joints, ``k`` obstacle points, ``table`` table rows (links);
+        ``hard[name]`` rows get no slack."""
+        sizes = ([("obstacle", k), ("joint_limits", n)] + ([("table", table)] if table else [])
+                 + ([("goal", 1)] if goal else []))
         row = 0
         col = n
         fams = []

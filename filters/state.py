@@ -34,6 +34,10 @@ class RobotState:
         goal_pos: goal of the control point (3,) [m].
         wrench: F/T reading [force; torque] (6,) [N; N m] exerted by the environment on the tool,
             world frame; NaN entries mark a dropped-out sample.
+        table_height: z of a horizontal surface under the robot (a table top) [m].
+        table_points: the lowest surface point of each robot link (c, 3) [m], or None; read only
+            with a table barrier (``FilterConfig.table_margin``).
+        table_point_jacobians: their Jacobians ``d(table_points)/dq`` (c, 3, n) [m/rad], or None.
     """
 
     t: float
@@ -50,3 +54,6 @@ class RobotState:
     obstacle_radius: float
     goal_pos: np.ndarray
     wrench: np.ndarray
+    table_height: float = 0.0
+    table_points: np.ndarray | None = None
+    table_point_jacobians: np.ndarray | None = None

@@ -126,13 +126,22 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._state = None
         self._n_clipped = 0
         self._base = env.unwrapped  # robot_state() without the wrapper chain's lookups
+        # table rows read the record's table points, which the environment computes on request
+        self._table = "table" in self.filter.barriers
+
+    def _record(self):
+        """The environment's state record, with the table points if the filter has table rows
+        (``robot_state(table_points=True)``)."""
+        if self._table:
+            return self._base.robot_state(table_points=True)
+        return self._base.robot_state()
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         self.filter.reset()
         self._n_clipped = 0
-        self._state = self.env.unwrapped.robot_state()
+        self._state = self._record()
         self._add_state_info(info)
         return self._observation(obs), info
 
@@ -148,7 +157,8 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         q_dot_safe = filt.step(self._state, a * self.qd_max)
         report = filt.last_report
         obs, reward, terminated, truncated, info = self.env.step(q_dot_safe / self.qd_max)
-        state = self._state = self._base.robot_state()
+        state = self._state = (self._base.robot_state(table_points=True) if self._table
+                               else self._base.robot_state())
         cbf, violation, cost, dist = filt.evaluate(state)
         # the keys in the order of _add_state_info and then the report's; "cost" stays where
         # the environment put it (item assignments: cheaper than dict.update with keywords)
@@ -241,6 +251,6 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._base = self.env.unwrapped
         if resume:
             try:
-                self._state = self._base.robot_state()
+                self._state = self._record()
             except RuntimeError:  # an environment that does not pickle its state: reset() first
                 self._state = None

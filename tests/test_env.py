@@ -146,6 +146,50 @@ def test_jacobians_match_finite_differences():
         assert np.allclose([W[2, 1], W[0, 2], W[1, 0]], s.J[3:, j], atol=1e-5)
 
 
+def _lowest_points(u, q):
+    """Each capsule's lowest surface point at ``q``, from MuJoCo's geom frames."""
+    d, m = u.data, u.model
+    d.qpos[:] = q
+    mujoco.mj_kinematics(m, d)
+    out = []
+    for name in envs.POINT_GEOMS:
+        g = m.geom(name).id
+        c, axis = d.geom_xpos[g], d.geom_xmat[g].reshape(3, 3)[:, 2]
+        half, r = m.geom_size[g, 1], m.geom_size[g, 0]
+        end = min((c + half * axis, c - half * axis), key=lambda e: e[2])
+        out.append(end - [0.0, 0.0, r])
+    return np.array(out)
+
+
+def test_table_points_are_the_lowest_points_with_their_jacobians():
+    env = gym.make("CollabUR10e-v0", scenario=_scene(obstacle=(0.6, -0.3, 0.5)))
+    env.reset(seed=0)
+    u = env.unwrapped
+    assert u.robot_state().table_points is None  # only on request
+    for a in _random_actions(40, seed=5):
+        env.step(0.5 * a)
+    s = u.robot_state(table_points=True).copy()
+    assert s.table_height == 0.0  # the table top
+    assert s.table_points.shape == (len(envs.POINT_GEOMS), 3)
+    q0 = s.q.copy()
+    # a horizontal capsule (wrist 1's, along a joint axis parallel to the table: always) has two
+    # lowest ends at the same height: its z and z row are compared, the rest where unique
+    unique = np.abs(np.array([u.data.geom_xmat[u.model.geom(g).id, 8]
+                              for g in envs.POINT_GEOMS])) > 1e-6
+    assert 0 < unique.sum() < len(unique)
+    low = _lowest_points(u, q0)
+    assert np.allclose(s.table_points[:, 2], low[:, 2], atol=1e-12)
+    assert np.allclose(s.table_points[unique], low[unique], atol=1e-12)
+    eps = 1e-6
+    for j in range(6):
+        dq = np.zeros(6)
+        dq[j] = eps
+        fd = (_lowest_points(u, q0 + dq) - _lowest_points(u, q0 - dq)) / (2 * eps)
+        Jj = s.table_point_jacobians[:, :, j]
+        assert np.allclose(Jj[:, 2], fd[:, 2], atol=1e-6), j
+        assert np.allclose(Jj[unique], fd[unique], atol=1e-6), j
+
+
 def test_points_are_the_closest_points_of_the_capsules():
     env = gym.make("CollabUR10e-v0", scenario=_scene(obstacle=(0.5, -0.4, 0.6)))
     env.reset(seed=0)
