@@ -40,6 +40,10 @@ ENV_ID = "CollabUR10e-v0"
 #:   the horizontal, on either side, so the elbow cannot rest on the table, where the contact
 #:   blocked the escape the obstacle's CBF commanded. The start poses (-1.8 +- 0.05 rad) are
 #:   inside.
+#: * ``table_margin = 0.02``: the links' lowest points stay 2 cm above the table (the table
+#:   rows, weight 1e4, give way to the obstacle's). A link pressed on the table stalls the joints
+#:   that drive it, so an escape the obstacle rows commanded through the table did not happen
+#:   (the servo at its torque limit) and the robot ended closer than D_min.
 #: * ``K_rep = 0``: no repulsive potential, so a safe command with nobody touching the tool passes
 #:   unchanged (the filter intervenes only when it must; the CBF does the avoiding).
 #:
@@ -51,6 +55,7 @@ ENV_ID = "CollabUR10e-v0"
 RL_FILTER_CONFIG: dict[str, Any] = {
     "D_margin": 0.05,
     "q_margin": 0.05,
+    "table_margin": 0.02,
     "K_rep": 0.0,
     "q_min": [-6.283185307179586, -3.141592653589793, -3.141592653589793, -6.283185307179586,
               -6.283185307179586, -6.283185307179586],

@@ -262,8 +262,10 @@ def test_env_config_builds_the_filter_from_its_fields():
     cfg = wrapper.filter.config
     assert cfg.D_min == 0.2 and wrapper.timing
     assert cfg.dt == env.unwrapped.dt and cfg.qd_max == tuple(env.unwrapped.qd_max)
-    preset = make_env(EnvConfig(), monitor=False).env.filter.config
+    preset_filter = make_env(EnvConfig(), monitor=False).env.filter
+    preset = preset_filter.config
     assert preset.D_margin == RL_FILTER_CONFIG["D_margin"] and preset.q_margin == 0.05
+    assert preset.table_margin == 0.02 and "table" in preset_filter.barriers
     assert preset.q_min[1] == -np.pi and preset.q_max[1] == 0.0  # upper arm above horizontal
     assert preset.K_rep == 0.0 and preset.slack_weight_joint_limits == 1e6
     assert make_env(EnvConfig(filter_config={}), monitor=False).env.filter.config.D_margin == 0.0
