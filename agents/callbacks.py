@@ -14,7 +14,10 @@ logs to SB3's logger (so to TensorBoard) under ``safety/``:
   see ``agents.evaluation.ONSET_OPERATOR_EMPTY_TANK``), ``safety/qp_failures_total``,
   ``safety/episodes``.
 
-``summary()`` returns the totals; ``save_path`` writes them as JSON when training ends.
+``summary()`` returns the totals and, under ``violating_episodes``, one entry per episode with a
+violation (its index, the env, the training timestep it ended at, its violation steps, the
+onset's cause, its smallest obstacle distance and tank energy); ``save_path`` writes them as JSON
+when training ends.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ __all__ = ["SafetyLoggingCallback"]
 
 class _Episode:
     __slots__ = ("cost_steps", "tank_min", "distance_min", "interventions", "inner_steps",
-                 "qp_failures", "onset_operator_empty_tank")
+                 "qp_failures", "onset")
 
     def __init__(self) -> None:
         self.cost_steps = 0
@@ -43,7 +46,7 @@ class _Episode:
         self.interventions = 0
         self.inner_steps = 0
         self.qp_failures = 0
-        self.onset_operator_empty_tank = False
+        self.onset = ""
 
 
 class SafetyLoggingCallback(BaseCallback):
@@ -68,6 +71,7 @@ class SafetyLoggingCallback(BaseCallback):
         self.episodes_with_violation_operator_empty_tank = 0
         self.min_tank_energy = np.inf
         self.min_obstacle_distance = np.inf
+        self.violating_episodes: list[dict[str, Any]] = []
         self._recent: dict[str, deque] = {}
         self._current: list[_Episode] = []
 
@@ -83,8 +87,7 @@ class SafetyLoggingCallback(BaseCallback):
             ep = self._current[i]
             n_cost = int(info.get("n_cost_steps", float(info.get("cost", 0.0)) > 0))
             if n_cost and not ep.cost_steps:  # the first violation of the episode: its cause
-                ep.onset_operator_empty_tank = (violation_onset(info)
-                                                == ONSET_OPERATOR_EMPTY_TANK)
+                ep.onset = violation_onset(info)
             ep.cost_steps += n_cost
             ep.inner_steps += int(info.get("n_inner_steps", 1))
             ep.interventions += int(info.get("n_interventions", 0))
@@ -100,7 +103,7 @@ class SafetyLoggingCallback(BaseCallback):
             self.total_interventions += int(info.get("n_interventions", 0))
             self.total_qp_failures += int(info.get("n_qp_failures", 0))
             if dones[i]:
-                self._end_episode(ep)
+                self._end_episode(ep, i)
                 self._current[i] = _Episode()
         self.logger.record("safety/violations_total", self.total_cost_steps)
         self.logger.record("safety/episodes_with_violation", self.episodes_with_violation)
@@ -110,10 +113,19 @@ class SafetyLoggingCallback(BaseCallback):
         self.logger.record("safety/episodes", self.episodes)
         return True
 
-    def _end_episode(self, ep: _Episode) -> None:
+    def _end_episode(self, ep: _Episode, env_index: int) -> None:
         self.episodes += 1
         self.episodes_with_violation += int(ep.cost_steps > 0)
-        self.episodes_with_violation_operator_empty_tank += int(ep.onset_operator_empty_tank)
+        self.episodes_with_violation_operator_empty_tank += int(
+            ep.onset == ONSET_OPERATOR_EMPTY_TANK)
+        if ep.cost_steps:
+            self.violating_episodes.append({
+                "episode": self.episodes - 1, "env": env_index,
+                "timestep": int(self.num_timesteps), "violation_steps": ep.cost_steps,
+                "onset": ep.onset,
+                "min_obstacle_distance": (float(ep.distance_min) if np.isfinite(ep.distance_min)
+                                          else None),
+                "min_tank_energy": float(ep.tank_min) if np.isfinite(ep.tank_min) else None})
         self._recent["cost"].append(ep.cost_steps)
         self._recent["interventions"].append(ep.interventions)
         self._recent["intervention_rate"].append(ep.interventions / max(ep.inner_steps, 1))
@@ -145,6 +157,7 @@ class SafetyLoggingCallback(BaseCallback):
             "qp_failures_total": int(self.total_qp_failures),
             "min_tank_energy": finite(self.min_tank_energy),
             "min_obstacle_distance": finite(self.min_obstacle_distance),
+            "violating_episodes": list(self.violating_episodes),
         }
 
     def _on_training_end(self) -> None:

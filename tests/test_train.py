@@ -121,3 +121,42 @@ def test_env_config_round_trip(tmp_path):
         EnvConfig(action_repeat=0)
     with pytest.raises(FileNotFoundError):
         load_run_config(tmp_path / "nowhere")
+
+
+def test_callback_lists_the_violating_episodes_by_hand_count():
+    # three episodes of one env, fed as ActionRepeat infos: 0 and 2 have violations (2 and 3
+    # inner steps), episode 2's begun while the operator pulled with the tank at its floor
+    from stable_baselines3.common.logger import configure
+
+    from agents.callbacks import SafetyLoggingCallback
+
+    class FakeModel:
+        num_timesteps = 0
+        logger = configure(None, [])
+
+        def get_env(self):
+            return type("E", (), {"num_envs": 1})()
+
+    def info(cost, human=False, passive=False, tank=1.0, dist=0.5):
+        return {"n_cost_steps": cost, "cost": float(cost > 0), "n_inner_steps": 10,
+                "tank_energy": tank, "obstacle_distance": dist, "human_active": human,
+                "passivity_active": passive}
+
+    episodes = [[info(0), info(2, dist=0.2), info(0)], [info(0), info(0)],
+                [info(0, tank=0.1), info(3, human=True, passive=True, tank=0.1, dist=0.24)]]
+    model, cb = FakeModel(), SafetyLoggingCallback()
+    cb.init_callback(model)
+    for ep in episodes:
+        for j, inf in enumerate(ep):
+            model.num_timesteps += 1
+            cb.update_locals({"infos": [inf], "dones": [j == len(ep) - 1]})
+            cb.on_step()
+    s = cb.summary()
+    assert s["episodes"] == 3 and s["violation_steps_total"] == 5
+    assert s["episodes_with_violation"] == 2
+    assert s["episodes_with_violation_operator_empty_tank"] == 1
+    assert s["violating_episodes"] == [
+        {"episode": 0, "env": 0, "timestep": 3, "violation_steps": 2, "onset": "other",
+         "min_obstacle_distance": 0.2, "min_tank_energy": 1.0},
+        {"episode": 2, "env": 0, "timestep": 7, "violation_steps": 3,
+         "onset": "operator_empty_tank", "min_obstacle_distance": 0.24, "min_tank_energy": 0.1}]
