@@ -58,6 +58,7 @@ DAQP_NEW_BL = 4  # an entry of blower changed: pass blower
 MODE_FULL = 0  # wrench from the state
 MODE_GIVEN_F = 1  # F_adm, F_tank given (SafetyFilter._wrench ran)
 MODE_GIVEN_F_JV = 2  # ... and jv = J^+ v_a given (dls_solve ran)
+MODE_DAQP = 4  # added to a mode (_build_packed): also DAQP's inputs (DaqpBackend.solve_prepared)
 
 #: names of the entries of _build_step's ``prm`` (float64) in order
 BUILD_PARAMS = ("dt", "xi_s", "D_min", "alpha_obstacle", "alpha_joint_limits", "xi_p",
@@ -78,7 +79,9 @@ _D_FLOOR = 1e-3  # filters.admittance.D_FLOOR
 IB_N, IB_NX, IB_M2, IB_NS, IB_NFAM, IB_NROWS, IB_GOAL, IB_PAS = range(8)  # sizes, layout
 IB_P, IB_Q, IB_A, IB_B, IB_R, IB_LB, IB_UB, IB_SW = range(8, 16)  # offsets in flat
 IB_PRM_B, IB_PF, IB_LIM, IB_WORK, IB_M, IB_D, IB_F = range(16, 23)  # offsets in fp
-IB_HEADER = 23
+# DaqpBackend's buffer (its dflat_offsets) and where its row modes are in ib (-1: no DAQP)
+IB_DG, IB_DBU, IB_DBL, IB_DPL, IB_DMODE = range(23, 28)
+IB_HEADER = 28
 _N_BUILD = len(BUILD_PARAMS)
 
 
@@ -102,8 +105,8 @@ def _build_step(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel
     ``b[:m]`` (``G, h``), and the outputs ``q_ref`` (n,), ``v_new`` (6,) (the integrated
     admittance, before the anti-wind-up), ``F_own`` (6,) (mode 0: a copy of the wrench),
     ``a = dt J^T F_tank`` (n,), ``F_rep`` (3,), ``jv`` (n,) and ``out = [W, W_raw, h_goal,
-    min h_obstacle, min h_joint_limits, obstacle_distance, repulsion on (0/1), unused]``, the
-    four in this order in ``work`` (2 n + 11,) (one argument: each costs the call ~50 ns).
+    min h_obstacle, min h_joint_limits, obstacle_distance, repulsion on (0/1), DAQP's flags
+    (_build_packed)]``, the four in this order in ``work`` (2 n + 11,).
     Returns :data:`OK` or a code (then the filter's state must not be committed).
     """
     n = jl.shape[1]
@@ -454,11 +457,14 @@ def _finish_step(x, A, b, r, q_ref, q_nom, J, a, lb, ub, rows, sw, spans, pf, v_
 
 
 def pack_layout(n: int, nx: int, m2: int, n_slack: int, n_fam: int, rows, spans, goal: int,
-                passivity: int, flat_offsets: dict) -> tuple[np.ndarray, dict[str, int], int]:
+                passivity: int, flat_offsets: dict, daqp=None
+                ) -> tuple[np.ndarray, dict[str, int], int]:
     """``(ib, fp_offsets, fp_size)`` for the packed kernels: ``ib`` the int buffer (header,
-    ``rows``, ``spans`` flattened); the offsets in ``fp`` of ``prm_b`` (:data:`BUILD_PARAMS`),
-    ``pf`` (:data:`FINISH_PARAMS` then ``out``, 6 + ``n_fam``), ``limits`` (3, n), ``work``
-    (2 n + 11), ``M``, ``D`` (6,), ``F`` (12,: ``F_adm, F_tank``), each on a 64-byte boundary."""
+    ``rows``, ``spans`` flattened, DAQP's row modes); the offsets in ``fp`` of ``prm_b``
+    (:data:`BUILD_PARAMS`), ``pf`` (:data:`FINISH_PARAMS` then ``out``, 6 + ``n_fam``),
+    ``limits`` (3, n), ``work`` (2 n + 11), ``M``, ``D`` (6,), ``F`` (12,: ``F_adm, F_tank``),
+    each on a 64-byte boundary. ``daqp``: ``(dflat_offsets, row_mode)`` of the
+    ``DaqpBackend`` whose inputs :data:`MODE_DAQP` writes, or None."""
     sizes = {"prm_b": _N_BUILD, "pf": _N_FINISH + 6 + n_fam, "limits": 3 * n,
              "work": 2 * n + 11, "M": 6, "D": 6, "F": 12}
     fo, end = {}, 0
@@ -474,13 +480,23 @@ def pack_layout(n: int, nx: int, m2: int, n_slack: int, n_fam: int, rows, spans,
         flat_offsets[k] for k in ("P", "q", "_A", "_b", "_r", "lb", "ub", "slack_weights")]
     head[[IB_PRM_B, IB_PF, IB_LIM, IB_WORK, IB_M, IB_D, IB_F]] = [
         fo[k] for k in ("prm_b", "pf", "limits", "work", "M", "D", "F")]
-    return np.concatenate([head, rows, spans]), fo, end
+    modes = np.zeros(0, dtype=np.int64)
+    head[[IB_DG, IB_DBU, IB_DBL, IB_DPL, IB_DMODE]] = -1
+    if daqp is not None:
+        d_off, modes = daqp[0], np.asarray(daqp[1], dtype=np.int64)
+        head[[IB_DG, IB_DBU, IB_DBL, IB_DPL]] = [d_off[k] for k in ("G", "bupper", "blower",
+                                                                     "P_last")]
+        head[IB_DMODE] = IB_HEADER + rows.size + spans.size
+    return np.concatenate([head, rows, spans, modes]), fo, end
 
 
 def _build_packed(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos,
-                  wrench, v_a, flat, fp, ib, mode, q_ref, v_new, F_own):
+                  wrench, v_a, flat, fp, ib, mode, q_ref, v_new, F_own, dflat):
     """:func:`_build_step` with the filter's arrays taken from ``flat``, ``fp``, ``ib``
-    (:func:`pack_layout`): ``M, D`` and (modes 1, 2) ``F_adm, F_tank`` from ``fp``."""
+    (:func:`pack_layout`): ``M, D`` and (modes 1, 2) ``F_adm, F_tank`` from ``fp``. With
+    :data:`MODE_DAQP` in ``mode``, on :data:`OK` also :func:`_daqp_inputs` of the new QP into
+    ``dflat`` (the ``DaqpBackend``'s buffer; the bounds must be written already), its flags in
+    ``out[7]``."""
     n, nx, m2 = ib[IB_N], ib[IB_NX], ib[IB_M2]
     o = ib[IB_P]
     P = flat[o:o + nx * nx].reshape((nx, nx))
@@ -503,9 +519,28 @@ def _build_packed(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_v
     o = ib[IB_F]
     F_adm = fp[o:o + 6]
     F_tank = fp[o + 6:o + 12]
-    return _build_step(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel,
+    code = _build_step(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel,
                        goal_pos, wrench, F_adm, F_tank, v_a, M, D, jl, prm,
-                       ib[IB_GOAL:IB_GOAL + 2], mode, P, qv, A, b, q_ref, v_new, F_own, work)
+                       ib[IB_GOAL:IB_GOAL + 2], mode & 3, P, qv, A, b, q_ref, v_new, F_own, work)
+    if code == OK and mode & MODE_DAQP:
+        m = m2 - 2 * nx
+        o = ib[IB_A]
+        G = flat[o:o + m * nx].reshape((m, nx))
+        o = ib[IB_LB]
+        lb = flat[o:o + nx]
+        o = ib[IB_UB]
+        ub = flat[o:o + nx]
+        o = ib[IB_DG]
+        Gs = dflat[o:o + m * nx].reshape((m, nx))
+        o = ib[IB_DBU]
+        bu = dflat[o:o + nx + m]
+        o = ib[IB_DBL]
+        bl = dflat[o:o + nx + m]
+        o = ib[IB_DPL]
+        P_last = dflat[o:o + nx * nx + 1]
+        o = ib[IB_DMODE]
+        work[2 * n + 10] = _daqp_inputs(G, b[:m], lb, ub, ib[o:o + m], Gs, bu, bl, P, P_last)
+    return code
 
 
 def _finish_packed(x, flat, fp, ib, q_ref, q_nom, J, v_new, q_safe):
@@ -753,11 +788,12 @@ def kernels():
                m2, v, m2, v, v, v, v, v), inline="always", **jit)(_build_step)
         g["_finish_step"] = numba.njit(i8(v, m2, v, v, v, v, m2, v, v, v, iv, v, im, v, v, v),
                                        inline="always", **jit)(_finish_step)
+        daqp = g["_daqp_inputs"] = numba.njit(i8(m2, v, v, v, iv, m2, v, v, m2, v),
+                                              **jit)(_daqp_inputs)
         build = numba.njit(
-            i8(f8, f8, v, v, v, m2, m2, m3, v, v, v, v, v, v, v, v, iv, i8, v, v, v),
+            i8(f8, f8, v, v, v, m2, m2, m3, v, v, v, v, v, v, v, v, iv, i8, v, v, v, v),
             **jit)(_build_packed)
         finish = numba.njit(i8(v, v, v, iv, v, v, m2, v, v), **jit)(_finish_packed)
-        daqp = numba.njit(i8(m2, v, v, v, iv, m2, v, v, m2, v), **jit)(_daqp_inputs)
         reduce = numba.njit(t.UniTuple(i8, 2)(m2, v, m2, v, v, v, iv, v, v, v, v, v, v, iv, iv),
                             **jit)(_piqp_reduce)
         expand = numba.njit(t.none(v, i8, iv, m2, v, iv, v), **jit)(_piqp_expand)

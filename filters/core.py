@@ -62,6 +62,7 @@ from .barriers import GoalBarrier, JointLimitBarrier, ObstacleBarrier, TableBarr
 from .config import FilterConfig
 from .exceptions import FilterInputError
 from .qp import QPAssembler, QPLayout, make_backend, objective_value
+from .qp_backends import SOLVED, DaqpBackend, FilterQPBackend
 from .tank import A_NEGLIGIBLE, EnergyTank
 
 __all__ = ["FilterReport", "SafetyFilter"]
@@ -78,6 +79,8 @@ _REST_FIELDS = ("q_dot_safe", "v_a", "tank_energy", "tank_energy_before", "tank_
 _REST_LAZY = frozenset((*_REST_FIELDS, "extras"))
 
 _KERNELS = None  # filters._kernels.kernels(), loaded by the first SafetyFilter
+
+_NO_DAQP = np.zeros(0)  # _build_packed's DAQP buffer when the backend is not DAQP
 
 _STATE_FIELDS = ("q", "p", "J", "points", "point_jacobians", "point_radii", "obstacle_pos",
                  "obstacle_vel")
@@ -590,11 +593,20 @@ class SafetyFilter:
         obs, jl, goal = (self.barriers[k] for k in ("obstacle", "joint_limits", "goal"))
         adm = self.admittance
         spans = [(-1, -1) if span is None else span for _, span in asm._slack_spans]
+        # DAQP (own API) with constant bounds: its inputs written by the build kernel too, and
+        # its solve called directly (DaqpBackend.solve_prepared; FilterQPBackend.solve's work)
+        daqp = None
+        backend = self.backend
+        if type(backend) is FilterQPBackend and self._qdd_dt is None:
+            inner = backend.inner_for(asm.problem)
+            if type(inner) is DaqpBackend:
+                daqp = (backend, inner, inner._dflat, asm.P, asm.q, asm.G, inner._G)
         ib, off, size = _kernels.pack_layout(
             n, L.nx, asm._A.shape[0], asm.slack_weights.shape[0], len(spans),
             asm._soft_row_list + asm._hard_row_list, spans,
             -1 if L.goal is None else L.goal.start, -1 if L.passivity is None else L.passivity,
-            asm.flat_offsets)
+            asm.flat_offsets, None if daqp is None else (daqp[1].dflat_offsets,
+                                                          daqp[1]._row_mode))
         fp = np.zeros(size)
 
         def view(name, length):
@@ -623,7 +635,7 @@ class SafetyFilter:
         names = tuple(name for name, _ in asm._slack_spans)
         return (asm, asm._flat, fp, ib, prm_build, prm_finish, fo, _slack_dict(names),
                 work[:n], work[n:n + 3], work[n + 3:2 * n + 3], work[2 * n + 3:], M, D,
-                view("F", 12), adm.M, adm.D)
+                view("F", 12), adm.M, adm.D, daqp, _NO_DAQP if daqp is None else daqp[2])
 
     def _step_fast(self, state, q_nom, t_start) -> np.ndarray | None:
         """:meth:`step` for the standard barriers through the compiled kernels
@@ -644,7 +656,7 @@ class SafetyFilter:
         if fx is None or fx[0] is not asm or fx[15] is not adm.M or fx[16] is not adm.D:
             fx = self._fast = self._fast_arrays(asm)  # a new assembler (or new gains)
         (_, flat, fp, ib, prm_b, prm_f, fo, slack_dict, a, F_rep, jv, so, fM, fD, F_given, _,
-         _) = fx
+         _, daqp, dflat) = fx
         build, finish = _KERNELS[0], _KERNELS[1]
         if adm.schedule is not None:
             fM[:], fD[:] = adm.gains(state.t)
@@ -654,16 +666,23 @@ class SafetyFilter:
         q_ref = np.empty(n)
         v_new = np.empty(6)
         F_own = F_adm = F_tank = np.empty(6)
+        # DAQP's inputs in the build kernel: with the bounds written (constant) and the same
+        # backend as when fx was made
         mode = _kernels.MODE_FULL
+        if daqp is not None and asm.bounds_written and (self.backend is daqp[0]
+                                                        and daqp[0]._inner is daqp[1]):
+            mode = _kernels.MODE_DAQP
+        else:
+            daqp = None
         J = state.J
         while True:
             try:
                 code = build(state.t, state.dt, q_nom, state.q, state.p, J, points,
                              state.point_jacobians, state.point_radii, state.obstacle_pos,
                              state.obstacle_vel, state.goal_pos, state.wrench, adm.v_a, flat, fp,
-                             ib, mode, q_ref, v_new, F_own)
+                             ib, mode, q_ref, v_new, F_own, dflat)
             except TypeError:  # another type or layout (no such compiled signature)
-                if mode != _kernels.MODE_FULL:
+                if mode & 3 != _kernels.MODE_FULL:
                     raise  # the same arrays passed the first call
                 return None
             if code == _kernels.OK:
@@ -671,19 +690,19 @@ class SafetyFilter:
             if code == _kernels.NEED_WRENCH:  # a dropout or stale detection: the Python way
                 F_adm, F_tank, dropout = self._wrench(state)
                 F_given[:6], F_given[6:] = F_adm, F_tank
-                mode = _kernels.MODE_GIVEN_F
+                mode = _kernels.MODE_GIVEN_F | (mode & _kernels.MODE_DAQP)
             elif code == _kernels.NEED_DLS:  # J not square or near a singularity: the SVD
                 jv[:] = dls_solve(J, v_new, adm.dls_threshold, adm.dls_damping)
-                if mode == _kernels.MODE_FULL:  # the sample the kernel took, given from now on
+                if mode & 3 == _kernels.MODE_FULL:  # the sample the kernel took, given from now
                     F_given[:6], F_given[6:] = F_own, F_own
-                mode = _kernels.MODE_GIVEN_F_JV
+                mode = _kernels.MODE_GIVEN_F_JV | (mode & _kernels.MODE_DAQP)
             else:  # bad input: only on the first call, nothing changed yet
                 return None
         if F_tank is F_own:  # the wrench as SafetyFilter._wrench takes a finite sample
             self._wrench_stale = False
             self._wrench_last = F_own
             dropout = False
-        W, W_raw, h_goal, h_obs_min, h_jl_min, dist, rep_on = so.tolist()[:7]
+        W, W_raw, h_goal, h_obs_min, h_jl_min, dist, rep_on, daqp_flags = so.tolist()
         # VariableAdmittance.integrate's state
         rep = rep_on != 0.0
         if rep:
@@ -700,7 +719,15 @@ class SafetyFilter:
                    state.obstacle_radius, self._outside_limits(state.q))
 
         t_solve = time.perf_counter()
-        x, solver_status = self.backend.solve(asm.problem)
+        if daqp is None:
+            x, solver_status = self.backend.solve(asm.problem)
+        else:  # FilterQPBackend.solve after DaqpBackend.solve's kernel, which the build ran
+            flags = int(daqp_flags)
+            x, solver_status = daqp[1].solve_prepared(
+                daqp[3], daqp[4], daqp[6] if flags & _kernels.DAQP_SCALED else daqp[5], flags)
+            daqp[0].last_status = solver_status
+            if solver_status is not SOLVED:
+                x, solver_status = None, "not_found"
         self.last_solve_time_s = time.perf_counter() - t_solve
 
         code = _kernels.NOT_ACCEPTED

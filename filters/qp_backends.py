@@ -275,7 +275,21 @@ class DaqpBackend:
             self._scale_idx = slice(int(idx[0]), int(idx[0]) + idx.size) if contiguous else idx
             if not idx.size:
                 self._scale_idx = None
-        self._G = np.empty((m, n))
+        # the rows (when scaled), bupper, blower and the last P: views into one buffer (the
+        # filter's compiled step fills them: SafetyFilter._step_fast, solve_prepared)
+        sizes = {"G": m * n, "bupper": n + m, "blower": n + m, "P_last": n * n + 1}
+        offsets, end = {}, 0
+        for key, size in sizes.items():
+            offsets[key] = end
+            end += -(-size // 8) * 8
+        self._dflat = np.zeros(end)
+        #: offset of ``G`` (the scaled rows), ``bupper``, ``blower``, ``P_last`` in ``_dflat``
+        self.dflat_offsets = offsets
+
+        def view(key):
+            return self._dflat[offsets[key]: offsets[key] + sizes[key]]
+
+        self._G = view("G").reshape(m, n)
         self._s = np.empty(m)
         self._one_row = None
         if self._scale_idx is not None:  # views written in place each step
@@ -294,14 +308,15 @@ class DaqpBackend:
         elif self.scale_rows:
             self._row_mode[:] = 1
         self._model = daqp.Model()
-        self._bupper = np.empty(n + m)
-        self._blower = np.empty(n + m)
+        self._bupper = view("bupper")
+        self._blower = view("blower")
         self._blower[n:] = -_DAQP_INF
         self._bu_x, self._bu_rows, self._bl_x = self._bupper[:n], self._bupper[n:], self._blower[:n]
         # the P last passed to DAQP, flat, and 1.0 if it is diagonal (NaN: none yet;
         # _kernels.daqp_inputs compares and updates it): a diagonal P equal bit for bit to it
         # is not passed again (no new factorisation)
-        self._P_last = np.full(n * n + 1, np.nan)
+        self._P_last = view("P_last")
+        self._P_last[:] = np.nan
         self._sense0 = np.zeros(n + m, dtype=c_int)  # all inactive (cold start)
         self._sense = self._sense0.copy()
         self._ready = False
@@ -318,6 +333,12 @@ class DaqpBackend:
             G = self._inputs_numpy(G, h, lb, ub)
             flags = _DAQP_NEW_H | _DAQP_NEW_BL
             self._P_last.fill(np.nan)  # not compared: pass the next one in any case
+        return self.solve_prepared(P, q, G, flags)
+
+    def solve_prepared(self, P, q, G, flags: int):
+        """:meth:`solve` once ``_kernels.daqp_inputs`` has filled ``bupper``, ``blower`` (and
+        the scaled rows, ``_G``) from this ``P``, ``G``, ``h``, ``lb``, ``ub``: ``G`` the rows
+        to pass (``_G`` if it said so), ``flags`` what it returned."""
         bu = self._bupper
         model = self._model
         # Model.update refreshes only what it is given: a diagonal P equal bit for bit to the
@@ -787,14 +808,20 @@ class FilterQPBackend:
         self._shape: tuple[int, int] | None = None
         self.last_status = ""
 
+    def inner_for(self, problem) -> QPBackend:
+        """The fixed-shape backend :meth:`solve` uses for ``problem`` (made now if new)."""
+        shape = problem.G.shape
+        if shape != self._shape or self._inner is None:
+            rows = slack_structure(problem)  # DAQP: its hard rows scaled only
+            self._inner = make_backend(self.name, shape[1], shape[0], self.options, rows)
+            self._shape = shape
+        return self._inner
+
     def solve(self, problem) -> tuple[np.ndarray | None, str]:
         G = problem.G
-        shape = G.shape
         inner = self._inner
-        if shape != self._shape or inner is None:
-            rows = slack_structure(problem)  # DAQP: its hard rows scaled only
-            inner = self._inner = make_backend(self.name, shape[1], shape[0], self.options, rows)
-            self._shape = shape
+        if G.shape != self._shape or inner is None:
+            inner = self.inner_for(problem)
         x, status = inner.solve(problem.P, problem.q, G, problem.h, problem.lb, problem.ub)
         self.last_status = status
         if status is SOLVED:

@@ -402,9 +402,11 @@ def test_piqp_expand_rebuilds_the_slacks():
 @pytest.mark.parametrize("name", ["default", "goal_alphas", "qdd_hard_obstacle", "piqp"])
 def test_packed_kernels_equal_the_unpacked_bit_for_bit(name):
     """_build_packed and _finish_packed (the filter's three buffers) against _build_step and
-    _finish_step given the same arrays one by one: every output the same bit for bit."""
+    _finish_step given the same arrays one by one, and the DAQP inputs _build_packed writes
+    (MODE_DAQP) against DaqpBackend.solve's kernel: every output the same bit for bit."""
     f = SafetyFilter(**CONFIGS[name])
     n_checked = 0
+    n_daqp = [0]
     for s, q_nom in _states(8, 80):
         f.step(s, q_nom)
         if f._fast is None:
@@ -434,11 +436,25 @@ def test_packed_kernels_equal_the_unpacked_bit_for_bit(name):
         st = (s.t, s.dt, q_nom, s.q, s.p, s.J, s.points, s.point_jacobians, s.point_radii,
               s.obstacle_pos, s.obstacle_vel, s.goal_pos, s.wrench)
         v_a = f.admittance.v_a.copy()
-        c1 = BUILD(*st, v_a, flat, fp, ib, 0, *outs[0])
+        daqp = f._fast[17]  # the DAQP backend whose inputs the build kernel writes, or None
+        mode = 0 if daqp is None else _kernels.MODE_DAQP
+        dflat = np.zeros(0) if daqp is None else daqp[1]._dflat.copy()
+        dflat2 = dflat.copy()
+        c1 = BUILD(*st, v_a, flat, fp, ib, mode, *outs[0], dflat)
         c2 = _kernels._build_step(*st, w2["Fa"], w2["Ft"], v_a, w2["M"], w2["D"], w2["jl"],
                                   w2["prm"], lay, 0, w2["P"], w2["qv"], w2["A"], w2["b"],
                                   *outs[1], w2["work"])
         assert c1 == c2
+        if daqp is not None and c2 == _kernels.OK:  # then DaqpBackend.solve's kernel
+            be = daqp[1]
+            d = {k: dflat2[o: o + be._dflat.size] for k, o in be.dflat_offsets.items()}
+            m = be.m
+            flags = DAQP_INPUTS(w2["A"][:m], w2["b"][:m], w2["lb"], w2["ub"], be._row_mode,
+                                d["G"][:m * nx].reshape(m, nx), d["bupper"][:nx + m],
+                                d["blower"][:nx + m], w2["P"], d["P_last"][:nx * nx + 1])
+            w2["work"][2 * n + 10] = flags
+            assert dflat.tobytes() == dflat2.tobytes()
+            n_daqp[0] += 1
         assert flat.tobytes() == flat2.tobytes() and fp.tobytes() == fp2.tobytes()
         if c1 != _kernels.OK:  # then the outputs are not written
             continue
@@ -462,3 +478,4 @@ def test_packed_kernels_equal_the_unpacked_bit_for_bit(name):
             assert u.tobytes() == w.tobytes()
         n_checked += 1
     assert n_checked > 15
+    assert (n_daqp[0] > 15) == (name in ("default", "goal_alphas"))  # DAQP, constant bounds
