@@ -493,7 +493,8 @@ def pack_layout(n: int, nx: int, m2: int, n_slack: int, n_fam: int, rows, spans,
 def _build_packed(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos,
                   wrench, v_a, flat, fp, ib, mode, q_ref, v_new, F_own, dflat):
     """:func:`_build_step` with the filter's arrays taken from ``flat``, ``fp``, ``ib``
-    (:func:`pack_layout`): ``M, D`` and (modes 1, 2) ``F_adm, F_tank`` from ``fp``. With
+    (:func:`pack_layout`): ``M, D`` and (modes 1, 2) ``F_adm, F_tank`` from ``fp``; writes
+    :func:`_finish_step`'s ``T`` and ``W`` (and in mode 0 ``dropout = 0``) into ``fp``. With
     :data:`MODE_DAQP` in ``mode``, on :data:`OK` also :func:`_daqp_inputs` of the new QP into
     ``dflat`` (the ``DaqpBackend``'s buffer; the bounds must be written already), its flags in
     ``out[7]``."""
@@ -519,9 +520,15 @@ def _build_packed(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_v
     o = ib[IB_F]
     F_adm = fp[o:o + 6]
     F_tank = fp[o + 6:o + 12]
+    o = ib[IB_PF]  # _finish_step's T (and dropout: none with the state's own wrench)
+    fp[o + 3] = prm[13]
+    if mode & 3 == MODE_FULL:
+        fp[o + 6] = 0.0
     code = _build_step(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel,
                        goal_pos, wrench, F_adm, F_tank, v_a, M, D, jl, prm,
                        ib[IB_GOAL:IB_GOAL + 2], mode & 3, P, qv, A, b, q_ref, v_new, F_own, work)
+    if code == OK:
+        fp[ib[IB_PF] + 8] = work[2 * n + 3]  # W, for _finish_step
     if code == OK and mode & MODE_DAQP:
         m = m2 - 2 * nx
         o = ib[IB_A]

@@ -608,6 +608,8 @@ class SafetyFilter:
             asm.flat_offsets, None if daqp is None else (daqp[1].dflat_offsets,
                                                           daqp[1]._row_mode))
         fp = np.zeros(size)
+        if self._qdd_dt is None and not asm.bounds_written:  # constant: written once, now
+            asm.set_bounds(*self.bounds())
 
         def view(name, length):
             return fp[off[name]: off[name] + length]
@@ -669,8 +671,7 @@ class SafetyFilter:
         # DAQP's inputs in the build kernel: with the bounds written (constant) and the same
         # backend as when fx was made
         mode = _kernels.MODE_FULL
-        if daqp is not None and asm.bounds_written and (self.backend is daqp[0]
-                                                        and daqp[0]._inner is daqp[1]):
+        if daqp is not None and self.backend is daqp[0] and daqp[0]._inner is daqp[1]:
             mode = _kernels.MODE_DAQP
         else:
             daqp = None
@@ -690,6 +691,7 @@ class SafetyFilter:
             if code == _kernels.NEED_WRENCH:  # a dropout or stale detection: the Python way
                 F_adm, F_tank, dropout = self._wrench(state)
                 F_given[:6], F_given[6:] = F_adm, F_tank
+                prm_f[6] = dropout  # else 0 (_kernels._build_packed)
                 mode = _kernels.MODE_GIVEN_F | (mode & _kernels.MODE_DAQP)
             elif code == _kernels.NEED_DLS:  # J not square or near a singularity: the SVD
                 jv[:] = dls_solve(J, v_new, adm.dls_threshold, adm.dls_damping)
@@ -716,7 +718,8 @@ class SafetyFilter:
             asm.set_bounds(*self.bounds())
         cfg = self.config
         summary = (_summary_dicts, cfg, dist, h_obs_min, h_jl_min, h_goal, T_before,
-                   state.obstacle_radius, self._outside_limits(state.q))
+                   state.obstacle_radius,
+                   None if self._q_limits is None else self._outside_limits(state.q))
 
         t_solve = time.perf_counter()
         if daqp is None:
@@ -732,10 +735,7 @@ class SafetyFilter:
 
         code = _kernels.NOT_ACCEPTED
         if type(x) is np.ndarray and (solver_status == "found" or solver_status == "solved"):
-            q_safe = np.empty(n)
-            prm_f[3] = T_before
-            prm_f[6] = dropout
-            prm_f[8] = W
+            q_safe = np.empty(n)  # prm_f: T, W (and dropout) written by the build kernel
             try:
                 code = finish(x, flat, fp, ib, q_ref, q_nom, J, v_new, q_safe)
             except TypeError:

@@ -445,6 +445,9 @@ def test_packed_kernels_equal_the_unpacked_bit_for_bit(name):
                                   w2["prm"], lay, 0, w2["P"], w2["qv"], w2["A"], w2["b"],
                                   *outs[1], w2["work"])
         assert c1 == c2
+        w2["pf"][3], w2["pf"][6] = w2["prm"][13], 0.0  # T, dropout for _finish_step
+        if c2 == _kernels.OK:
+            w2["pf"][8] = w2["work"][2 * n + 3]  # W
         if daqp is not None and c2 == _kernels.OK:  # then DaqpBackend.solve's kernel
             be = daqp[1]
             d = {k: dflat2[o: o + be._dflat.size] for k, o in be.dflat_offsets.items()}
