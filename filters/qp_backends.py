@@ -349,18 +349,21 @@ class DaqpBackend:
             flag, _ = model.setup(P, q, G, bu, self._blower, self._sense)
             model.settings = self.options
             self._ready = flag >= 0
-        elif flags & (_DAQP_NEW_H | _DAQP_NEW_BL):
-            kw = {"f": q, "A": G, "bupper": bu}
+        elif flags & _DAQP_NEW_BL:  # new bounds (and perhaps P): rare
+            kw = {"f": q, "A": G, "bupper": bu, "blower": self._blower}
             if flags & _DAQP_NEW_H:
                 kw["H"] = P
-            if flags & _DAQP_NEW_BL:
-                kw["blower"] = self._blower
             if not self.warm_start:
                 kw["sense"] = self._sense0
             flag = model.update(**kw)
         elif self.warm_start:
-            flag = model.update(f=q, A=G, bupper=bu)
-        else:  # DAQP copies sense (never writes into it: tested), so _sense0 as is
+            if flags & _DAQP_NEW_H:
+                flag = model.update(H=P, f=q, A=G, bupper=bu)
+            else:
+                flag = model.update(f=q, A=G, bupper=bu)
+        elif flags & _DAQP_NEW_H:  # DAQP copies sense (never writes into it: tested)
+            flag = model.update(H=P, f=q, A=G, bupper=bu, sense=self._sense0)
+        else:
             flag = model.update(f=q, A=G, bupper=bu, sense=self._sense0)
         if flag < 0:
             self._ready = False  # set up from scratch next time
