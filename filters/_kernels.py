@@ -16,8 +16,14 @@
   bounds and the passivity repair of ``SafetyFilter.step``,
   ``VariableAdmittance.clamp_to_realised`` and ``EnergyTank.update``.
 * :func:`_daqp_inputs` replaces the numpy calls of ``DaqpBackend.solve`` (bounds to DAQP's
-  1e30, row scaling); :func:`_piqp_reduce` and :func:`_piqp_expand` give ``PiqpBackend`` the QP
-  without the rows the bounds imply (and their slacks), and the full answer back.
+  1e30, row scaling, whether P and blower changed); :func:`_piqp_reduce` and
+  :func:`_piqp_expand` give ``PiqpBackend`` the QP without the rows the bounds imply (and their
+  slacks), and the full answer back.
+
+The filter calls :func:`_build_packed` and :func:`_finish_packed`: the two step kernels with the
+filter's arrays in three buffers (each argument costs a call ~50 ns), the first one also running
+:func:`_daqp_inputs` when the solver is DAQP and the bounds are constant
+(``DaqpBackend.solve_prepared`` then solves).
 
 Whenever a kernel meets anything but the common case (a bad input, a non-finite wrench, a
 Jacobian near a singularity, an answer that fails the check) it returns a code without having

@@ -36,7 +36,7 @@ within what ``residual_tol`` allows: a solver that returns a feasible but useles
 nominal command with enough slack to excuse any row, is a fault (``"suboptimal"``).
 
 Fast path: with the standard barriers, steps 1-6 run in two compiled kernels
-(:mod:`filters._kernels`, ~18 us a step with DAQP instead of ~67); anything but the common case
+(:mod:`filters._kernels`, ~15 us a step with DAQP instead of ~67); anything but the common case
 (a bad input, a dropout, a Jacobian near a singularity, an answer the check rejects, arrays of
 another type) is handed to the Python code below, which stays the reference (and the path of
 barrier subclasses).
