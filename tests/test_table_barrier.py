@@ -77,9 +77,9 @@ def test_bad_table_settings_are_named(field, value):
         FilterConfig(**{field: value})
 
 
-def _drive_at_the_table(config):
+def _drive_at_the_table(config, steps):
     """A P-controller that drives the TCP to a point below the table top, through the filter;
-    the lowest link point over the run and whether a link touched the table."""
+    the lowest link point over the run, at its end, and whether a link touched the table."""
     sc = Scenario("table", Q_START.copy(), np.array([0.7, 0.2, 0.4]), Static([2.0, 2.0, 1.0]))
     env = TankCBFSafetyFilter(gym.make("CollabUR10e-v0", scenario=sc), config)
     env.reset(seed=0)
@@ -87,7 +87,7 @@ def _drive_at_the_table(config):
     table = u.model.geom("table").id
     target = np.array([0.6, 0.17, -0.05])
     lowest, touched = np.inf, False
-    for _ in range(1500):
+    for _ in range(steps):
         s = u.robot_state(table_points=True)
         lowest = min(lowest, float(s.table_points[:, 2].min()))
         Jp = s.J[:3]
@@ -96,12 +96,14 @@ def _drive_at_the_table(config):
         env.step(np.clip(qd / u.qd_max, -1, 1))
         con = u.data.contact[:u.data.ncon]
         touched |= bool(np.any((con.geom1 == table) | (con.geom2 == table)))
-    return lowest, touched
+    return lowest, float(u.robot_state(table_points=True).table_points[:, 2].min()), touched
 
 
 def test_the_table_rows_keep_the_links_off_the_table_in_the_env():
     plain = FilterConfig(K_rep=0.0, dt=0.002)
-    lowest, touched = _drive_at_the_table(plain)
+    lowest, _, touched = _drive_at_the_table(plain, 1500)
     assert touched and lowest < 0.0  # without: pressed on (into) the table
-    lowest, touched = _drive_at_the_table(plain.replace(table_margin=0.02))
-    assert not touched and lowest > 0.015
+    # with: the lowest link approaches the margin (alpha = 1: exponentially) and stays on it, the
+    # soft row (weight 1e4) giving way by micrometres
+    lowest, last, touched = _drive_at_the_table(plain.replace(table_margin=0.02), 5000)
+    assert not touched and lowest > 0.0199 and abs(last - 0.02) < 1e-4
