@@ -23,7 +23,11 @@
 The filter calls :func:`_build_packed` and :func:`_finish_packed`: the two step kernels with the
 filter's arrays in three buffers (each argument costs a call ~50 ns), the first one also running
 :func:`_daqp_inputs` when the solver is DAQP and the bounds are constant
-(``DaqpBackend.solve_prepared`` then solves).
+(``DaqpBackend.solve_prepared`` then solves). With table rows (``FilterConfig.table_margin``)
+it calls :func:`_build_packed_table` instead: ``SafetyFilter._check_table``'s checks (detect
+only), :func:`_build_packed`, ``TableBarrier.write_rows`` and the smallest table value, then
+DAQP's inputs; :func:`_finish_packed` needs nothing new (the table rows are soft rows like the
+others). :func:`_table_minimum` gives ``SafetyFilter.evaluate`` its ``cbf["table"]``.
 
 Whenever a kernel meets anything but the common case (a bad input, a non-finite wrench, a
 Jacobian near a singularity, an answer that fails the check) it returns a code without having
@@ -87,7 +91,9 @@ IB_P, IB_Q, IB_A, IB_B, IB_R, IB_LB, IB_UB, IB_SW = range(8, 16)  # offsets in f
 IB_PRM_B, IB_PF, IB_LIM, IB_WORK, IB_M, IB_D, IB_F = range(16, 23)  # offsets in fp
 # DaqpBackend's buffer (its dflat_offsets) and where its row modes are in ib (-1: no DAQP)
 IB_DG, IB_DBU, IB_DBL, IB_DPL, IB_DMODE = range(23, 28)
-IB_HEADER = 28
+# the table rows (_build_packed_table): first row, count (0: none), offset of "table" in fp
+IB_TAB, IB_NTAB, IB_TABP = range(28, 31)
+IB_HEADER = 31
 _N_BUILD = len(BUILD_PARAMS)
 
 
@@ -463,16 +469,18 @@ def _finish_step(x, A, b, r, q_ref, q_nom, J, a, lb, ub, rows, sw, spans, pf, v_
 
 
 def pack_layout(n: int, nx: int, m2: int, n_slack: int, n_fam: int, rows, spans, goal: int,
-                passivity: int, flat_offsets: dict, daqp=None
+                passivity: int, flat_offsets: dict, daqp=None, table=None
                 ) -> tuple[np.ndarray, dict[str, int], int]:
     """``(ib, fp_offsets, fp_size)`` for the packed kernels: ``ib`` the int buffer (header,
     ``rows``, ``spans`` flattened, DAQP's row modes); the offsets in ``fp`` of ``prm_b``
     (:data:`BUILD_PARAMS`), ``pf`` (:data:`FINISH_PARAMS` then ``out``, 6 + ``n_fam``),
     ``limits`` (3, n), ``work`` (2 n + 11), ``M``, ``D`` (6,), ``F`` (12,: ``F_adm, F_tank``),
-    each on a 64-byte boundary. ``daqp``: ``(dflat_offsets, row_mode)`` of the
-    ``DaqpBackend`` whose inputs :data:`MODE_DAQP` writes, or None."""
+    ``table`` (3,: ``alpha_table, table_margin``, then :func:`_build_packed_table`'s smallest
+    table value), each on a 64-byte boundary. ``daqp``: ``(dflat_offsets, row_mode)`` of the
+    ``DaqpBackend`` whose inputs :data:`MODE_DAQP` writes, or None; ``table``: ``(first row,
+    count)`` of the table rows, or None."""
     sizes = {"prm_b": _N_BUILD, "pf": _N_FINISH + 6 + n_fam, "limits": 3 * n,
-             "work": 2 * n + 11, "M": 6, "D": 6, "F": 12}
+             "work": 2 * n + 11, "M": 6, "D": 6, "F": 12, "table": 3}
     fo, end = {}, 0
     for name, size in sizes.items():
         fo[name] = end
@@ -493,6 +501,8 @@ def pack_layout(n: int, nx: int, m2: int, n_slack: int, n_fam: int, rows, spans,
         head[[IB_DG, IB_DBU, IB_DBL, IB_DPL]] = [d_off[k] for k in ("G", "bupper", "blower",
                                                                      "P_last")]
         head[IB_DMODE] = IB_HEADER + rows.size + spans.size
+    head[[IB_TAB, IB_NTAB, IB_TABP]] = (-1, 0, fo["table"]) if table is None else (
+        table[0], table[1], fo["table"])
     return np.concatenate([head, rows, spans, modes]), fo, end
 
 
@@ -554,6 +564,90 @@ def _build_packed(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_v
         o = ib[IB_DMODE]
         work[2 * n + 10] = _daqp_inputs(G, b[:m], lb, ub, ib[o:o + m], Gs, bu, bl, P, P_last)
     return code
+
+
+def _daqp_packed(flat, fp, ib, dflat):
+    """:func:`_daqp_inputs` of the QP in ``flat`` into ``dflat``, its flags in ``out[7]`` of
+    ``work``: :func:`_build_packed`'s :data:`MODE_DAQP` part (the same code, kept there as it
+    was), for :func:`_build_packed_table` once its rows are written."""
+    n, nx, m2 = ib[IB_N], ib[IB_NX], ib[IB_M2]
+    m = m2 - 2 * nx
+    o = ib[IB_P]
+    P = flat[o:o + nx * nx].reshape((nx, nx))
+    o = ib[IB_A]
+    G = flat[o:o + m * nx].reshape((m, nx))
+    o = ib[IB_B]
+    h = flat[o:o + m]
+    o = ib[IB_LB]
+    lb = flat[o:o + nx]
+    o = ib[IB_UB]
+    ub = flat[o:o + nx]
+    o = ib[IB_DG]
+    Gs = dflat[o:o + m * nx].reshape((m, nx))
+    o = ib[IB_DBU]
+    bu = dflat[o:o + nx + m]
+    o = ib[IB_DBL]
+    bl = dflat[o:o + nx + m]
+    o = ib[IB_DPL]
+    P_last = dflat[o:o + nx * nx + 1]
+    o = ib[IB_DMODE]
+    fp[ib[IB_WORK] + 2 * n + 10] = _daqp_inputs(G, h, lb, ub, ib[o:o + m], Gs, bu, bl, P,
+                                                 P_last)
+
+
+def _build_packed_table(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel,
+                        goal_pos, wrench, v_a, flat, fp, ib, mode, q_ref, v_new, F_own, dflat,
+                        tp, tj, th):
+    """:func:`_build_packed` with the table rows (``TableBarrier.write_rows``) of the record's
+    ``table_points`` ``tp`` (c, 3), ``table_point_jacobians`` ``tj`` (c, 3, n) and
+    ``table_height`` ``th``: rows ``ib[IB_TAB]`` on, ``G_i = -J_z,i``, ``h_i = alpha_table (z_i
+    - (th + margin))``, written before DAQP's inputs; the smallest table value (NaN propagates)
+    in ``fp``'s ``table[2]``. :data:`BAD_STATE` before anything is written if a table field
+    has another shape than the layout's or is not finite (``SafetyFilter._check_table``: the
+    Python path then raises or names the field)."""
+    n, c, o = ib[IB_N], ib[IB_NTAB], ib[IB_TABP]
+    if (c < 1 or tp.shape[0] != c or tp.shape[1] != 3 or tj.shape[0] != c or tj.shape[1] != 3
+            or tj.shape[2] != n):
+        return BAD_STATE
+    total = th
+    for i in range(c):
+        for d in range(3):
+            total += tp[i, d]
+            for j in range(n):
+                total += tj[i, d, j]
+    if not math.isfinite(total):
+        return BAD_STATE
+    code = _build_packed(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel,
+                         goal_pos, wrench, v_a, flat, fp, ib, mode & 3, q_ref, v_new, F_own, dflat)
+    if code != OK:
+        return code
+    nx = ib[IB_NX]
+    row = ib[IB_TAB]
+    alpha, off = fp[o], th + fp[o + 1]
+    oa, ob = ib[IB_A], ib[IB_B]
+    h_min = math.inf
+    for i in range(c):
+        h = tp[i, 2] - off
+        r = oa + (row + i) * nx
+        for j in range(n):
+            flat[r + j] = -tj[i, 2, j]
+        flat[ob + row + i] = 0.0 + alpha * h  # dh/dt + alpha h, dh/dt = 0 (Barrier.write_rows)
+        h_min = _nanmin(h_min, h)
+    fp[o + 2] = h_min
+    if mode & MODE_DAQP:
+        _daqp_packed(flat, fp, ib, dflat)
+    return code
+
+
+def _table_minimum(tp, th, margin):
+    """The smallest ``TableBarrier`` value ``z_i - (th + margin)`` of ``table_points`` ``tp``
+    (c, 3), NaN if one is NaN (``np.minimum.reduce``), for
+    :meth:`filters.core.SafetyFilter.evaluate`."""
+    off = th + margin
+    h_min = math.inf
+    for i in range(tp.shape[0]):
+        h_min = _nanmin(h_min, tp[i, 2] - off)
+    return h_min
 
 
 def _finish_packed(x, flat, fp, ib, q_ref, q_nom, J, v_new, q_safe):
@@ -776,7 +870,8 @@ def _barrier_minima(points, radii, obs_pos, q, scale, q_max, q_min, D_min, xi_s,
 
 def kernels():
     """The compiled ``(_build_packed, _finish_packed, _daqp_inputs, _piqp_reduce, _piqp_expand,
-    _barrier_minima)`` (``_build_step``, ``_finish_step`` compiled too, under their names),
+    _barrier_minima, _build_packed_table, _table_minimum)`` (``_build_step``, ``_finish_step``
+    compiled too, under their names),
     made on the first call: loaded from numba's on-disk cache, or compiled (seconds) the first
     time after an install or an edit of this file."""
     global _KERNELS
@@ -803,14 +898,21 @@ def kernels():
                                        inline="always", **jit)(_finish_step)
         daqp = g["_daqp_inputs"] = numba.njit(i8(m2, v, v, v, iv, m2, v, v, m2, v),
                                               **jit)(_daqp_inputs)
-        build = numba.njit(
-            i8(f8, f8, v, v, v, m2, m2, m3, v, v, v, v, v, v, v, v, iv, i8, v, v, v, v),
-            **jit)(_build_packed)
+        g["_daqp_packed"] = numba.njit(t.none(v, v, iv, v), inline="always",
+                                       **jit)(_daqp_packed)
+        sig = i8(f8, f8, v, v, v, m2, m2, m3, v, v, v, v, v, v, v, v, iv, i8, v, v, v, v)
+        build = numba.njit(sig, **jit)(_build_packed)
+        # _build_packed_table calls _build_packed inlined (without DAQP: after its rows)
+        g["_build_packed"] = numba.njit(sig, inline="always", **jit)(_build_packed)
+        build_table = numba.njit(
+            i8(f8, f8, v, v, v, m2, m2, m3, v, v, v, v, v, v, v, v, iv, i8, v, v, v, v, m2, m3,
+               f8), **jit)(_build_packed_table)
+        table_min = numba.njit(f8(m2, f8, f8), **jit)(_table_minimum)
         finish = numba.njit(i8(v, v, v, iv, v, v, m2, v, v), **jit)(_finish_packed)
         reduce = numba.njit(t.UniTuple(i8, 2)(m2, v, m2, v, v, v, iv, v, v, v, v, v, v, iv, iv),
                             **jit)(_piqp_reduce)
         expand = numba.njit(t.none(v, i8, iv, m2, v, iv, v), **jit)(_piqp_expand)
         minima = numba.njit(t.Tuple((f8, f8, f8, f8, b1))(m2, v, v, v, v, v, v, f8, f8, v, v, f8),
                             **jit)(_barrier_minima)
-        _KERNELS = (build, finish, daqp, reduce, expand, minima)
+        _KERNELS = (build, finish, daqp, reduce, expand, minima, build_table, table_min)
     return _KERNELS

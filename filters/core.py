@@ -35,8 +35,9 @@ any other status is a fault, whatever ``x`` it returned), ``x`` passes
 within what ``residual_tol`` allows: a solver that returns a feasible but useless answer, e.g. the
 nominal command with enough slack to excuse any row, is a fault (``"suboptimal"``).
 
-Fast path: with the standard barriers, steps 1-6 run in two compiled kernels
-(:mod:`filters._kernels`, ~15 us a step with DAQP instead of ~67); anything but the common case
+Fast path: with the standard barriers (and the table rows, ``FilterConfig.table_margin``),
+steps 1-6 run in two compiled kernels (:mod:`filters._kernels`, ~15 us a step with DAQP instead
+of ~67; ~18 us with the table rows instead of ~80); anything but the common case
 (a bad input, a dropout, a Jacobian near a singularity, an answer the check rejects, arrays of
 another type) is handed to the Python code below, which stays the reference (and the path of
 barrier subclasses).
@@ -204,7 +205,7 @@ class SafetyFilter:
         self._slack_weights = {"obstacle": cfg.slack_weight_obstacle,
                                "joint_limits": cfg.slack_weight_joint_limits,
                                "goal": cfg.slack_weight_goal}
-        if cfg.table_margin is not None:  # the links off the table: the general path
+        if cfg.table_margin is not None:  # the links off the table
             self.barriers["table"] = TableBarrier(cfg.table_margin, cfg.alpha_table)
             self._slack_weights["table"] = cfg.slack_weight_table
         self._qd_max = np.asarray(cfg.qd_max, dtype=float)
@@ -368,6 +369,19 @@ class SafetyFilter:
 
     def _h_table_min(self, state) -> float:
         """The smallest table barrier value of a record (NaN if one is not finite)."""
+        tp = getattr(state, "table_points", None)
+        tj = getattr(state, "table_point_jacobians", None)
+        th = getattr(state, "table_height", None)
+        table = self.barriers["table"]
+        if (type(tp) is np.ndarray and type(tj) is np.ndarray and type(table) is TableBarrier
+                and (type(th) is float or type(th) is np.float64) and tp.ndim == 2
+                and tp.shape[0] >= 1 and tp.shape[1] == 3 and tj.shape == (tp.shape[0], 3, self.n)):
+            # the common case compiled (_kernels._table_minimum: the same arithmetic); arrays of
+            # another type or layout, or anything _check_table refuses: the numpy code below
+            try:
+                return _KERNELS[7](tp, th, table.margin)
+            except TypeError:  # no such compiled signature
+                pass
         self._check_table(state)
         return float(_min_reduce(self.barriers["table"].compute_barrier(state)))
 
@@ -469,9 +483,11 @@ class SafetyFilter:
         t_start = time.perf_counter()
         q_nom = np.asarray(q_dot_nominal, dtype=float)
         b = self.barriers
+        n_b = len(b)
         if (type(b["obstacle"]) is ObstacleBarrier and type(b["joint_limits"]) is JointLimitBarrier
-                and type(b["goal"]) is GoalBarrier and len(b) == 3):
-            q_safe = self._step_fast(state, q_nom, t_start)
+                and type(b["goal"]) is GoalBarrier
+                and (n_b == 3 or (n_b == 4 and type(b.get("table")) is TableBarrier))):
+            q_safe = self._step_fast(state, q_nom, t_start, n_b == 4)
             if q_safe is not None:
                 return q_safe
         return self._step_general(state, q_nom, t_start)
@@ -601,12 +617,16 @@ class SafetyFilter:
             inner = backend.inner_for(asm.problem)
             if type(inner) is DaqpBackend:
                 daqp = (backend, inner, inner._dflat, asm.P, asm.q, asm.G, inner._G)
+        table = None  # (first row, count) of the table rows
+        for name, rows, _cols in L.families:
+            if name == "table":
+                table = (rows.start, rows.stop - rows.start)
         ib, off, size = _kernels.pack_layout(
             n, L.nx, asm._A.shape[0], asm.slack_weights.shape[0], len(spans),
             asm._soft_row_list + asm._hard_row_list, spans,
             -1 if L.goal is None else L.goal.start, -1 if L.passivity is None else L.passivity,
             asm.flat_offsets, None if daqp is None else (daqp[1].dflat_offsets,
-                                                          daqp[1]._row_mode))
+                                                          daqp[1]._row_mode), table)
         fp = np.zeros(size)
         if self._qdd_dt is None and not asm.bounds_written:  # constant: written once, now
             asm.set_bounds(*self.bounds())
@@ -634,31 +654,48 @@ class SafetyFilter:
         M, D = view("M", 6), view("D", 6)
         M[:], D[:] = adm.M, adm.D  # constant gains (a schedule's: copied in each step)
         work = view("work", 2 * n + 11)  # a (n), F_rep (3), jv (n), out (8)
+        tab = view("table", 3)  # alpha_table, table_margin, then the smallest table value
+        tb = self.barriers.get("table")
+        tab[:] = (math.nan, math.nan, math.nan) if tb is None else (tb.alpha, tb.margin, math.nan)
         names = tuple(name for name, _ in asm._slack_spans)
         return (asm, asm._flat, fp, ib, prm_build, prm_finish, fo, _slack_dict(names),
                 work[:n], work[n:n + 3], work[n + 3:2 * n + 3], work[2 * n + 3:], M, D,
-                view("F", 12), adm.M, adm.D, daqp, _NO_DAQP if daqp is None else daqp[2])
+                view("F", 12), adm.M, adm.D, daqp, _NO_DAQP if daqp is None else daqp[2], tab)
 
-    def _step_fast(self, state, q_nom, t_start) -> np.ndarray | None:
-        """:meth:`step` for the standard barriers through the compiled kernels
-        (:mod:`filters._kernels`). Returns None, having changed nothing, whenever the input is
-        not the common case (bad shapes or values, arrays of another type): :meth:`step` then
-        takes the general path, which raises, falls back or computes as it always did."""
+    def _step_fast(self, state, q_nom, t_start, table: bool = False) -> np.ndarray | None:
+        """:meth:`step` for the standard barriers (and, with ``table``, the table barrier's
+        rows) through the compiled kernels (:mod:`filters._kernels`). Returns None, having
+        changed nothing, whenever the input is not the common case (bad shapes or values,
+        arrays of another type, table fields missing, misshapen or not finite, a table height
+        that is not a float): :meth:`step` then takes the general path, which raises, falls
+        back or computes as it always did."""
         if q_nom.shape != self._shape_n:  # the general path raises, before reading the state
             return None
         points = getattr(state, "points", None)
         if type(points) is not np.ndarray or points.ndim != 2 or points.shape[0] < 1:
             return None
         k = points.shape[0]
-        asm = self._assembler if k == self._k else None
-        if asm is None:
-            asm = self._layout_for(k)
+        if table:  # the record's table fields (else the general path decides)
+            tp = getattr(state, "table_points", None)
+            tj = getattr(state, "table_point_jacobians", None)
+            th = getattr(state, "table_height", None)
+            if (type(tp) is not np.ndarray or type(tj) is not np.ndarray or tp.ndim != 2
+                    or tp.shape[0] < 1 or (type(th) is not float and type(th) is not np.float64)):
+                return None
+            c = tp.shape[0]
+            asm = self._assembler if k == self._k and c == self._c else None
+            if asm is None:
+                asm = self._layout_for(k, c)
+        else:
+            asm = self._assembler if k == self._k else None
+            if asm is None:
+                asm = self._layout_for(k)
         fx = self._fast
         adm = self.admittance
         if fx is None or fx[0] is not asm or fx[15] is not adm.M or fx[16] is not adm.D:
             fx = self._fast = self._fast_arrays(asm)  # a new assembler (or new gains)
         (_, flat, fp, ib, prm_b, prm_f, fo, slack_dict, a, F_rep, jv, so, fM, fD, F_given, _,
-         _, daqp, dflat) = fx
+         _, daqp, dflat, tab) = fx
         build, finish = _KERNELS[0], _KERNELS[1]
         if adm.schedule is not None:
             fM[:], fD[:] = adm.gains(state.t)
@@ -678,10 +715,17 @@ class SafetyFilter:
         J = state.J
         while True:
             try:
-                code = build(state.t, state.dt, q_nom, state.q, state.p, J, points,
-                             state.point_jacobians, state.point_radii, state.obstacle_pos,
-                             state.obstacle_vel, state.goal_pos, state.wrench, adm.v_a, flat, fp,
-                             ib, mode, q_ref, v_new, F_own, dflat)
+                if table:  # the table rows too (_kernels._build_packed_table)
+                    code = _KERNELS[6](state.t, state.dt, q_nom, state.q, state.p, J, points,
+                                       state.point_jacobians, state.point_radii,
+                                       state.obstacle_pos, state.obstacle_vel, state.goal_pos,
+                                       state.wrench, adm.v_a, flat, fp, ib, mode, q_ref, v_new,
+                                       F_own, dflat, tp, tj, th)
+                else:
+                    code = build(state.t, state.dt, q_nom, state.q, state.p, J, points,
+                                 state.point_jacobians, state.point_radii, state.obstacle_pos,
+                                 state.obstacle_vel, state.goal_pos, state.wrench, adm.v_a, flat,
+                                 fp, ib, mode, q_ref, v_new, F_own, dflat)
             except TypeError:  # another type or layout (no such compiled signature)
                 if mode & 3 != _kernels.MODE_FULL:
                     raise  # the same arrays passed the first call
@@ -720,6 +764,8 @@ class SafetyFilter:
         summary = (_summary_dicts, cfg, dist, h_obs_min, h_jl_min, h_goal, T_before,
                    state.obstacle_radius,
                    None if self._q_limits is None else self._outside_limits(state.q))
+        if table:  # with the smallest table value, from the build kernel
+            summary = (_summary_dicts_table, tab[2].item(), *summary[1:])
 
         t_solve = time.perf_counter()
         if daqp is None:
@@ -805,12 +851,17 @@ class SafetyFilter:
 
 def _slack_dict(names: tuple[str, ...]):
     """``out -> {name: out[6 + i]}``: the report's ``slack`` from the finish kernel's output
-    list (:meth:`SafetyFilter._step_fast`); a dict literal for the filter's two layouts (a
+    list (:meth:`SafetyFilter._step_fast`); a dict literal for the filter's layouts (a
     quarter of ``dict(zip(...))``'s time), the same keys in the same order."""
     if names == ("obstacle", "joint_limits"):
         return lambda out: {"obstacle": out[6], "joint_limits": out[7]}
     if names == ("obstacle", "joint_limits", "goal"):
         return lambda out: {"obstacle": out[6], "joint_limits": out[7], "goal": out[8]}
+    if names == ("obstacle", "joint_limits", "table"):
+        return lambda out: {"obstacle": out[6], "joint_limits": out[7], "table": out[8]}
+    if names == ("obstacle", "joint_limits", "table", "goal"):
+        return lambda out: {"obstacle": out[6], "joint_limits": out[7], "table": out[8],
+                            "goal": out[9]}
     return lambda out: dict(zip(names, out[6:], strict=True))
 
 
@@ -879,6 +930,14 @@ def _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, obstacle_radius, o
                  "joint_limits": v_joint_limits, "tank": v_tank}
     cost = 1.0 if (v_obstacle or v_collision or v_joint_limits or v_tank) else 0.0
     return cbf, violation, cost, dist
+
+
+def _summary_dicts_table(h_table, *args):
+    """:func:`_summary_dicts` of ``args`` with ``cbf["table"] = h_table``, the smallest table
+    value (no violation counted), as :func:`_summary` adds it."""
+    out = _summary_dicts(*args)
+    out[0]["table"] = h_table
+    return out
 
 
 def _evaluate_scalar(cfg, obstacle, jl, state, h_goal, T, outside=None):
