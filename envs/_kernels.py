@@ -9,6 +9,9 @@ a dozen numpy calls on arrays of 3 to 30 entries (0.3-1 us apiece).
   cdof_lin_i + cdof_ang_i x (point - subtree_com[root])`` and ``jacr[:, i] = cdof_ang_i`` over
   the point's body's dof chain, from ``data.cdof`` and ``data.subtree_com``.
 
+* :func:`table_points` replaces ``CollabUR10eEnv._update_table_points``'s loop (the capsules'
+  lowest points and the ``mj_jac`` of the lower segment ends, for ``robot_state(table_points=
+  True)``).
 * :func:`clamp_setpoints` and :func:`add_inertial_wrench`: the anti-wind-up clamp of the
   integral servos and the tool's inertial wrench added to the F/T wrench (formerly Python scalar
   code; the F/T conversion's matrix products stay numpy's BLAS calls, whose fused multiply-adds
@@ -136,6 +139,25 @@ def jacobians(cdof, subtree_com, dof_parent, tcp, tcp_dof, tcp_root, P_r, rows, 
                             pjac[i], pjac[i], False)
 
 
+def table_points(xpos, xmat, geoms, half, radii, cdof, subtree_com, dof_parent, last_dof,
+                 root, tpoints, tjac):
+    """Each capsule's lowest surface point ``tpoints`` (c, 3) and the Jacobian ``tjac``
+    (c, 3, nv) of its segment's lower end: ``geoms`` (c,) the capsules' geom ids, ``half``,
+    ``radii`` (c,) their half lengths and radii, ``last_dof``, ``root`` (c,) their bodies' dof
+    chain ends and root bodies; ``xpos``, ``xmat`` the data's geom frames."""
+    for i in range(geoms.shape[0]):
+        g = geoms[i]
+        sign = -half[i] if xmat[g, 8] >= 0.0 else half[i]  # towards the lower end
+        e0 = xmat[g, 2] * sign + xpos[g, 0]
+        e1 = xmat[g, 5] * sign + xpos[g, 1]
+        e2 = xmat[g, 8] * sign + xpos[g, 2]
+        tpoints[i, 0] = e0
+        tpoints[i, 1] = e1
+        tpoints[i, 2] = e2 - radii[i]
+        _point_jacobian(cdof, subtree_com[root[i]], e0, e1, e2, last_dof[i], dof_parent,
+                        tjac[i], tjac[i], False)
+
+
 def clamp_setpoints(qpos, act, margin):
     """Each integral servo's setpoint ``act[i]`` (6,) into ``qpos[i] +- margin[i]`` [rad]."""
     for i in range(6):
@@ -179,7 +201,8 @@ def add_inertial_wrench(acc, mass, gravity, com, tcp, omega, R, inertia, w):
 
 
 def kernels() -> tuple | None:
-    """The compiled ``(update_state, jacobians, clamp_setpoints, add_inertial_wrench)``, made
+    """The compiled ``(update_state, jacobians, clamp_setpoints, add_inertial_wrench,
+    table_points)``, made
     on the first call (loaded from numba's on-disk cache, or compiled, a few seconds, after an
     install or an edit of this file); None if numba is not installed (the environment then runs
     its numpy code, and the last two uncompiled)."""
@@ -206,5 +229,7 @@ def kernels() -> tuple | None:
                          **jit)(jacobians)
         clamp = numba.njit(t.none(v, v, v), **jit)(clamp_setpoints)
         inertial = numba.njit(t.none(v, f8, v, v, v, v, v, v, v), **jit)(add_inertial_wrench)
-        _KERNELS = (upd, jac, clamp, inertial)
+        table = numba.njit(t.none(m2, m2, iv, v, v, m2, m2, iv, iv, iv, m2, m3),
+                           **jit)(table_points)
+        _KERNELS = (upd, jac, clamp, inertial, table)
     return _KERNELS

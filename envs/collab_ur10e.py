@@ -69,7 +69,8 @@ _MJ_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 _NOT_PICKLED = frozenset({"model", "data", "_renderer", "_viewer", "_ezpickle_args",
                           "_ezpickle_kwargs"})
 _DATA_FLAGS = ("flg_energypos", "flg_energyvel", "flg_rnepost", "flg_subtreevel")
-# envs._kernels.kernels(): (update_state, jacobians, clamp_setpoints, add_inertial_wrench)
+# envs._kernels.kernels(): (update_state, jacobians, clamp_setpoints, add_inertial_wrench,
+# table_points)
 # compiled, or None (numba missing: the numpy and mj_jac code runs, the last two uncompiled, the
 # same values); loaded by the first environment
 _KERNELS: tuple | None = None
@@ -641,7 +642,16 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
 
     def _update_table_points(self) -> None:
         """Each capsule's lowest surface point (the lower end of its segment, minus its radius
-        in z) and the Jacobian of that end, into ``_tpoints`` and ``_tjac``."""
+        in z) and the Jacobian of that end, into ``_tpoints`` and ``_tjac``
+        (``envs._kernels.table_points``, compiled: the same values)."""
+        if _KERNELS is not None:
+            _KERNELS[4](*self._v_table_kargs)
+            self._tjac_valid = True
+            return
+        self._update_table_points_numpy()
+
+    def _update_table_points_numpy(self) -> None:
+        """:meth:`_update_table_points` with ``mujoco.mj_jac`` (the kernel's reference)."""
         m, d = self.model, self.data
         jac = mujoco.mj_jac
         end = self._tend
@@ -722,6 +732,14 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             last_dof(tcp_body), int(m.body_rootid[tcp_body]), self._P_r, self._rows,
             np.array([last_dof(b) for b in self._geom_bodies], dtype=np.int64),
             m.body_rootid[self._geom_bodies].astype(np.int64), self._J, self._points, self._pjac)
+        tg = self._table_geoms  # (geom, body, half length, radius) per capsule
+        self._v_table_kargs = (
+            d.geom_xpos, d.geom_xmat, np.array([g for g, _, _, _ in tg], dtype=np.int64),
+            np.array([h for _, _, h, _ in tg]), np.array([r for _, _, _, r in tg]), d.cdof,
+            d.subtree_com, self._v_jac_kargs[2],
+            np.array([last_dof(b) for _, b, _, _ in tg], dtype=np.int64),
+            np.array([m.body_rootid[b] for _, b, _, _ in tg], dtype=np.int64), self._tpoints,
+            self._tjac)
         # F/T conversion, in the sensor frame (fixed in the tool): with s = [force; torque about
         # the sensor origin] the flange exerts on the tool and g_l the tool weight in that frame,
         # the environment's wrench about the TCP is  M s - G g_l  (tool at quasi-equilibrium).

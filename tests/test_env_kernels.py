@@ -136,3 +136,21 @@ def test_robot_state_fields_are_the_buffers_they_name():
                       ("obstacle_vel", u._obs_vel), ("goal_pos", u._goal),
                       ("wrench", u._wrench)]:
         assert getattr(s, name) is buf, name
+
+
+def test_table_points_kernel_is_the_mj_jac_loop_bit_for_bit():
+    env = gym.make("CollabUR10e-v0")
+    env.reset(seed=3)
+    u = env.unwrapped
+    rng = np.random.default_rng(7)
+    assert envs._kernels.kernels()[4] is not None
+    for k in range(200):
+        env.step(rng.uniform(-1, 1, 6).astype(np.float32))
+        if k % 10:
+            continue
+        s = u.robot_state(table_points=True)  # the kernel's
+        tp, tj = s.table_points.copy(), s.table_point_jacobians.copy()
+        u._tpoints[:] = np.nan
+        u._tjac[:] = np.nan
+        u._update_table_points_numpy()
+        assert tp.tobytes() == u._tpoints.tobytes() and tj.tobytes() == u._tjac.tobytes()
