@@ -546,30 +546,14 @@ def _build_packed(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_v
     if code == OK:
         fp[ib[IB_PF] + 8] = work[2 * n + 3]  # W, for _finish_step
     if code == OK and mode & MODE_DAQP:
-        m = m2 - 2 * nx
-        o = ib[IB_A]
-        G = flat[o:o + m * nx].reshape((m, nx))
-        o = ib[IB_LB]
-        lb = flat[o:o + nx]
-        o = ib[IB_UB]
-        ub = flat[o:o + nx]
-        o = ib[IB_DG]
-        Gs = dflat[o:o + m * nx].reshape((m, nx))
-        o = ib[IB_DBU]
-        bu = dflat[o:o + nx + m]
-        o = ib[IB_DBL]
-        bl = dflat[o:o + nx + m]
-        o = ib[IB_DPL]
-        P_last = dflat[o:o + nx * nx + 1]
-        o = ib[IB_DMODE]
-        work[2 * n + 10] = _daqp_inputs(G, b[:m], lb, ub, ib[o:o + m], Gs, bu, bl, P, P_last)
+        _daqp_packed(flat, fp, ib, dflat)
     return code
 
 
 def _daqp_packed(flat, fp, ib, dflat):
     """:func:`_daqp_inputs` of the QP in ``flat`` into ``dflat``, its flags in ``out[7]`` of
-    ``work``: :func:`_build_packed`'s :data:`MODE_DAQP` part (the same code, kept there as it
-    was), for :func:`_build_packed_table` once its rows are written."""
+    ``work``: the :data:`MODE_DAQP` part of :func:`_build_packed`, and of
+    :func:`_build_packed_table` once its rows are written."""
     n, nx, m2 = ib[IB_N], ib[IB_NX], ib[IB_M2]
     m = m2 - 2 * nx
     o = ib[IB_P]
