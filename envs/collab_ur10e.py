@@ -626,19 +626,17 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
                     jac(m, d, jacp, None, point, body)
             self._pjac_valid = True
         # positional, in the field order (t, dt, q, qd, p, J, points, point_jacobians,
-        # point_radii, obstacle_pos, obstacle_vel, obstacle_radius, goal_pos, wrench): passing 14
-        # keywords costs twice as much
+        # point_radii, obstacle_pos, obstacle_vel, obstacle_radius, goal_pos, wrench,
+        # table_height, table_points, table_point_jacobians): keywords cost twice as much
+        tp = tj = None
         if table_points:
             if not self._tjac_valid:
                 self._update_table_points()
-            return RobotState(float(self.data.time), self.dt, self._q, self._qd, self._p,
-                              self._tcp_jacobian(), self._points, self._pjac, self._radii,
-                              self._obs_pos, self._obs_vel, self.obstacle_radius, self._goal,
-                              self._wrench, self.table_height, self._tpoints, self._tjac)
+            tp, tj = self._tpoints, self._tjac
         return RobotState(float(self.data.time), self.dt, self._q, self._qd, self._p,
                           self._tcp_jacobian(), self._points, self._pjac, self._radii,
                           self._obs_pos, self._obs_vel, self.obstacle_radius, self._goal,
-                          self._wrench)
+                          self._wrench, self.table_height, tp, tj)
 
     def _update_table_points(self) -> None:
         """Each capsule's lowest surface point (the lower end of its segment, minus its radius
