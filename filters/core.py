@@ -369,21 +369,18 @@ class SafetyFilter:
 
     def _h_table_min(self, state) -> float:
         """The smallest table barrier value of a record (NaN if one is not finite)."""
-        tp = getattr(state, "table_points", None)
-        tj = getattr(state, "table_point_jacobians", None)
-        th = getattr(state, "table_height", None)
         table = self.barriers["table"]
-        if (type(tp) is np.ndarray and type(tj) is np.ndarray and type(table) is TableBarrier
-                and (type(th) is float or type(th) is np.float64) and tp.ndim == 2
-                and tp.shape[0] >= 1 and tp.shape[1] == 3 and tj.shape == (tp.shape[0], 3, self.n)):
+        fields = _table_fields(state)
+        if (fields is not None and type(table) is TableBarrier and fields[0].shape[1] == 3
+                and fields[1].shape == (fields[0].shape[0], 3, self.n)):
             # the common case compiled (_kernels._table_minimum: the same arithmetic); arrays of
             # another type or layout, or anything _check_table refuses: the numpy code below
             try:
-                return _KERNELS[7](tp, th, table.margin)
+                return _KERNELS[7](fields[0], fields[2], table.margin)
             except TypeError:  # no such compiled signature
                 pass
         self._check_table(state)
-        return float(_min_reduce(self.barriers["table"].compute_barrier(state)))
+        return float(_min_reduce(table.compute_barrier(state)))
 
     def _evaluate_standard(self, state) -> tuple[dict[str, float], dict[str, bool], float, float]:
         """:meth:`evaluate` of the obstacle, joint-limit and goal barriers."""
@@ -676,12 +673,10 @@ class SafetyFilter:
             return None
         k = points.shape[0]
         if table:  # the record's table fields (else the general path decides)
-            tp = getattr(state, "table_points", None)
-            tj = getattr(state, "table_point_jacobians", None)
-            th = getattr(state, "table_height", None)
-            if (type(tp) is not np.ndarray or type(tj) is not np.ndarray or tp.ndim != 2
-                    or tp.shape[0] < 1 or (type(th) is not float and type(th) is not np.float64)):
+            fields = _table_fields(state)
+            if fields is None:
                 return None
+            tp, tj, th = fields
             c = tp.shape[0]
             asm = self._assembler if k == self._k and c == self._c else None
             if asm is None:
@@ -847,6 +842,19 @@ class SafetyFilter:
             wrench_dropout=False, n_qp_failures=self.n_qp_failures)
         self.last_report.step_time_s = time.perf_counter() - t_start
         return q_safe.copy()
+
+
+def _table_fields(state):
+    """``(table_points, table_point_jacobians, table_height)`` of a record when the compiled
+    paths can take them (numpy arrays, the points (c, ...) with c >= 1, a float height), else
+    None (the numpy code then checks, raises or falls back)."""
+    tp = getattr(state, "table_points", None)
+    tj = getattr(state, "table_point_jacobians", None)
+    th = getattr(state, "table_height", None)
+    if (type(tp) is not np.ndarray or type(tj) is not np.ndarray or tp.ndim != 2
+            or tp.shape[0] < 1 or (type(th) is not float and type(th) is not np.float64)):
+        return None
+    return tp, tj, th
 
 
 def _slack_dict(names: tuple[str, ...]):
