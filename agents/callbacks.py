@@ -36,8 +36,15 @@ __all__ = ["SafetyLoggingCallback"]
 
 
 class _Episode:
-    __slots__ = ("cost_steps", "tank_min", "distance_min", "interventions", "inner_steps",
-                 "qp_failures", "onset")
+    __slots__ = (
+        "cost_steps",
+        "tank_min",
+        "distance_min",
+        "interventions",
+        "inner_steps",
+        "qp_failures",
+        "onset",
+    )
 
     def __init__(self) -> None:
         self.cost_steps = 0
@@ -57,8 +64,9 @@ class SafetyLoggingCallback(BaseCallback):
         window: number of recent episodes the logged means run over.
     """
 
-    def __init__(self, save_path: str | Path | None = None, window: int = 100,
-                 verbose: int = 0) -> None:
+    def __init__(
+        self, save_path: str | Path | None = None, window: int = 100, verbose: int = 0
+    ) -> None:
         super().__init__(verbose)
         self.save_path = Path(save_path) if save_path is not None else None
         self.window = int(window)
@@ -107,8 +115,10 @@ class SafetyLoggingCallback(BaseCallback):
                 self._current[i] = _Episode()
         self.logger.record("safety/violations_total", self.total_cost_steps)
         self.logger.record("safety/episodes_with_violation", self.episodes_with_violation)
-        self.logger.record("safety/episodes_with_violation_operator_empty_tank",
-                           self.episodes_with_violation_operator_empty_tank)
+        self.logger.record(
+            "safety/episodes_with_violation_operator_empty_tank",
+            self.episodes_with_violation_operator_empty_tank,
+        )
         self.logger.record("safety/qp_failures_total", self.total_qp_failures)
         self.logger.record("safety/episodes", self.episodes)
         return True
@@ -117,15 +127,22 @@ class SafetyLoggingCallback(BaseCallback):
         self.episodes += 1
         self.episodes_with_violation += int(ep.cost_steps > 0)
         self.episodes_with_violation_operator_empty_tank += int(
-            ep.onset == ONSET_OPERATOR_EMPTY_TANK)
+            ep.onset == ONSET_OPERATOR_EMPTY_TANK
+        )
         if ep.cost_steps:
-            self.violating_episodes.append({
-                "episode": self.episodes - 1, "env": env_index,
-                "timestep": int(self.num_timesteps), "violation_steps": ep.cost_steps,
-                "onset": ep.onset,
-                "min_obstacle_distance": (float(ep.distance_min) if np.isfinite(ep.distance_min)
-                                          else None),
-                "min_tank_energy": float(ep.tank_min) if np.isfinite(ep.tank_min) else None})
+            self.violating_episodes.append(
+                {
+                    "episode": self.episodes - 1,
+                    "env": env_index,
+                    "timestep": int(self.num_timesteps),
+                    "violation_steps": ep.cost_steps,
+                    "onset": ep.onset,
+                    "min_obstacle_distance": (
+                        float(ep.distance_min) if np.isfinite(ep.distance_min) else None
+                    ),
+                    "min_tank_energy": float(ep.tank_min) if np.isfinite(ep.tank_min) else None,
+                }
+            )
         self._recent["cost"].append(ep.cost_steps)
         self._recent["interventions"].append(ep.interventions)
         self._recent["intervention_rate"].append(ep.interventions / max(ep.inner_steps, 1))
@@ -133,10 +150,13 @@ class SafetyLoggingCallback(BaseCallback):
             self._recent["tank_min"].append(ep.tank_min)
         if np.isfinite(ep.distance_min):
             self._recent["distance_min"].append(ep.distance_min)
-        for key, name in (("cost", "ep_cost"), ("tank_min", "ep_min_tank_energy"),
-                          ("distance_min", "ep_min_obstacle_distance"),
-                          ("interventions", "ep_interventions"),
-                          ("intervention_rate", "ep_intervention_rate")):
+        for key, name in (
+            ("cost", "ep_cost"),
+            ("tank_min", "ep_min_tank_energy"),
+            ("distance_min", "ep_min_obstacle_distance"),
+            ("interventions", "ep_interventions"),
+            ("intervention_rate", "ep_intervention_rate"),
+        ):
             if self._recent[key]:
                 self.logger.record(f"safety/{name}", float(np.mean(self._recent[key])))
 
@@ -152,7 +172,8 @@ class SafetyLoggingCallback(BaseCallback):
             "episodes": int(self.episodes),
             "episodes_with_violation": int(self.episodes_with_violation),
             "episodes_with_violation_operator_empty_tank": int(
-                self.episodes_with_violation_operator_empty_tank),
+                self.episodes_with_violation_operator_empty_tank
+            ),
             "interventions_total": int(self.total_interventions),
             "qp_failures_total": int(self.total_qp_failures),
             "min_tank_energy": finite(self.min_tank_energy),

@@ -24,8 +24,15 @@ import gymnasium as gym
 
 from agents.wrappers import ActionRepeat
 
-__all__ = ["ENV_ID", "RL_FILTER_CONFIG", "EnvConfig", "git_state", "load_run_config", "make_env",
-           "save_run_config"]
+__all__ = [
+    "ENV_ID",
+    "RL_FILTER_CONFIG",
+    "EnvConfig",
+    "git_state",
+    "load_run_config",
+    "make_env",
+    "save_run_config",
+]
 
 ENV_ID = "CollabUR10e-v0"
 
@@ -57,10 +64,22 @@ RL_FILTER_CONFIG: dict[str, Any] = {
     "q_margin": 0.05,
     "table_margin": 0.02,
     "K_rep": 0.0,
-    "q_min": [-6.283185307179586, -3.141592653589793, -3.141592653589793, -6.283185307179586,
-              -6.283185307179586, -6.283185307179586],
-    "q_max": [6.283185307179586, 0.0, 3.141592653589793, 6.283185307179586, 6.283185307179586,
-              6.283185307179586],
+    "q_min": [
+        -6.283185307179586,
+        -3.141592653589793,
+        -3.141592653589793,
+        -6.283185307179586,
+        -6.283185307179586,
+        -6.283185307179586,
+    ],
+    "q_max": [
+        6.283185307179586,
+        0.0,
+        3.141592653589793,
+        6.283185307179586,
+        6.283185307179586,
+        6.283185307179586,
+    ],
 }
 
 
@@ -111,8 +130,12 @@ class EnvConfig:
         return dataclasses.replace(self, **changes)
 
 
-def make_env(config: EnvConfig | None = None, seed: int | None = None, monitor: bool = True,
-             monitor_file: str | None = None) -> gym.Env:
+def make_env(
+    config: EnvConfig | None = None,
+    seed: int | None = None,
+    monitor: bool = True,
+    monitor_file: str | None = None,
+) -> gym.Env:
     """Build a ready environment from ``config`` (see the module docstring for the stack).
 
     Args:
@@ -130,8 +153,7 @@ def make_env(config: EnvConfig | None = None, seed: int | None = None, monitor: 
         from filters import TankCBFSafetyFilter
 
         env = TankCBFSafetyFilter(env, **_filter_kwargs(env, config.filter_config))
-    env = ActionRepeat(env, repeat=config.action_repeat,
-                       intervention_tol=config.intervention_tol)
+    env = ActionRepeat(env, repeat=config.action_repeat, intervention_tol=config.intervention_tol)
     if monitor:
         from stable_baselines3.common.monitor import Monitor
 
@@ -188,11 +210,22 @@ def git_state() -> dict[str, Any] | None:
 
     root = Path(__file__).resolve().parent.parent
     try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
-                                text=True, timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "envs", "filters",
-                                "agents"], cwd=root, capture_output=True, text=True, timeout=10,
-                               check=True).stdout.strip()
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--", "envs", "filters", "agents"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return None
     return {"commit": commit, "dirty": bool(dirty)}

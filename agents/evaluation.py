@@ -51,9 +51,21 @@ __all__ = [
 ]
 
 EPISODE_FIELDS = (
-    "episode", "seed", "return", "length", "inner_steps", "success", "violation_steps",
-    "violation", "min_obstacle_distance", "tank_energy_min", "tank_energy_mean",
-    "intervention_rate", "mean_correction_norm", "qp_failures", "action_clipped",
+    "episode",
+    "seed",
+    "return",
+    "length",
+    "inner_steps",
+    "success",
+    "violation_steps",
+    "violation",
+    "min_obstacle_distance",
+    "tank_energy_min",
+    "tank_energy_mean",
+    "intervention_rate",
+    "mean_correction_norm",
+    "qp_failures",
+    "action_clipped",
     "violation_onset",
 )
 
@@ -73,8 +85,9 @@ def violation_onset(info: dict[str, Any]) -> str:
     return "other"
 
 
-def run_episode(env, policy, seed: int, deterministic: bool = True,
-                max_steps: int | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+def run_episode(
+    env, policy, seed: int, deterministic: bool = True, max_steps: int | None = None
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Run one episode; return its figures and its trace (per policy step, worst values).
 
     The trace has ``t`` [s] (end of each policy step), ``obstacle_distance`` [m] and
@@ -138,8 +151,14 @@ def run_episode(env, policy, seed: int, deterministic: bool = True,
     return record, {k: np.asarray(v) for k, v in trace.items()}
 
 
-def evaluate(policy, env, n_episodes: int, seed: int = 0, deterministic: bool = True,
-             max_steps: int | None = None) -> tuple[list[dict[str, Any]], list[dict]]:
+def evaluate(
+    policy,
+    env,
+    n_episodes: int,
+    seed: int = 0,
+    deterministic: bool = True,
+    max_steps: int | None = None,
+) -> tuple[list[dict[str, Any]], list[dict]]:
     """Run ``n_episodes`` seeded episodes (``seed + i``); return the records and the traces."""
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes!r}")
@@ -178,14 +197,17 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "violation_steps_mean": float(np.mean(col("violation_steps"))),
         "episodes_with_violation": int(col("violation").sum()),
         "episodes_with_violation_operator_empty_tank": sum(
-            r.get("violation_onset") == ONSET_OPERATOR_EMPTY_TANK for r in records),
+            r.get("violation_onset") == ONSET_OPERATOR_EMPTY_TANK for r in records
+        ),
         "violation_episode_rate": float(np.mean(col("violation"))),
         "min_obstacle_distance": _nan_to_none(float(np.nanmin(col("min_obstacle_distance")))),
-        "min_obstacle_distance_mean": _nan_to_none(
-            float(np.nanmean(col("min_obstacle_distance")))),
+        "min_obstacle_distance_mean": _nan_to_none(float(np.nanmean(col("min_obstacle_distance")))),
         "tank_energy_min": _nan_to_none(float(np.nanmin(tank_min))) if has_tank else None,
         "tank_energy_mean": _nan_to_none(
-            float(np.sum(col("tank_energy_mean") * inner) / inner.sum())) if has_tank else None,
+            float(np.sum(col("tank_energy_mean") * inner) / inner.sum())
+        )
+        if has_tank
+        else None,
         "intervention_rate": float(np.sum(col("intervention_rate") * inner) / inner.sum()),
         "mean_correction_norm": float(np.sum(col("mean_correction_norm") * inner) / inner.sum()),
         "qp_failures_total": int(col("qp_failures").sum()),
@@ -239,8 +261,14 @@ def write_csv(path: str | Path, records: Sequence[dict[str, Any]]) -> Path:
     return path
 
 
-def plot_run(path: str | Path, records: Sequence[dict[str, Any]], traces: Sequence[dict],
-             title: str, safety_distance: float = 0.25, tank_floor: float = 0.1) -> Path:
+def plot_run(
+    path: str | Path,
+    records: Sequence[dict[str, Any]],
+    traces: Sequence[dict],
+    title: str,
+    safety_distance: float = 0.25,
+    tank_floor: float = 0.1,
+) -> Path:
     """One figure per run: traces of obstacle distance and tank energy over time (every episode),
     and the distributions of the per-episode minima."""
     import matplotlib
@@ -255,8 +283,11 @@ def plot_run(path: str | Path, records: Sequence[dict[str, Any]], traces: Sequen
         ax[0, 0].plot(tr["t"], tr["obstacle_distance"], lw=0.8, alpha=0.6)
         ax[0, 1].plot(tr["t"], tr["tank_energy"], lw=0.8, alpha=0.6)
     ax[0, 0].axhline(safety_distance, color="r", ls="--", label=f"D_min = {safety_distance} m")
-    ax[0, 0].set(xlabel="time [s]", ylabel="obstacle distance [m]",
-                 title="obstacle distance (worst per policy step)")
+    ax[0, 0].set(
+        xlabel="time [s]",
+        ylabel="obstacle distance [m]",
+        title="obstacle distance (worst per policy step)",
+    )
     ax[0, 0].legend(loc="upper right")
     has_tank = any(np.any(np.isfinite(tr["tank_energy"])) for tr in traces)
     dmin = np.asarray([r["min_obstacle_distance"] for r in records], dtype=float)
@@ -265,13 +296,20 @@ def plot_run(path: str | Path, records: Sequence[dict[str, Any]], traces: Sequen
     bins = np.linspace(min(0.0, float(dmin.min()) if dmin.size else 0.0), hi, 25)
     ax[1, 0].hist(dmin, bins=bins, color="tab:blue", edgecolor="k")
     ax[1, 0].axvline(safety_distance, color="r", ls="--", label="D_min")
-    ax[1, 0].set(xlabel="min obstacle distance in the episode [m]", ylabel="episodes",
-                 title="per-episode min obstacle distance")
+    ax[1, 0].set(
+        xlabel="min obstacle distance in the episode [m]",
+        ylabel="episodes",
+        title="per-episode min obstacle distance",
+    )
     ax[1, 0].legend()
-    ax[0, 1].set(xlabel="time [s]", ylabel="tank energy [J]",
-                 title="tank energy (min per policy step)")
-    ax[1, 1].set(xlabel="min tank energy in the episode [J]", ylabel="episodes",
-                 title="per-episode min tank energy")
+    ax[0, 1].set(
+        xlabel="time [s]", ylabel="tank energy [J]", title="tank energy (min per policy step)"
+    )
+    ax[1, 1].set(
+        xlabel="min tank energy in the episode [J]",
+        ylabel="episodes",
+        title="per-episode min tank energy",
+    )
     if has_tank:
         ax[0, 1].axhline(tank_floor, color="r", ls="--", label=f"floor eps = {tank_floor} J")
         ax[0, 1].legend(loc="upper right")
@@ -283,14 +321,24 @@ def plot_run(path: str | Path, records: Sequence[dict[str, Any]], traces: Sequen
         ax[1, 1].legend()
     else:
         for a in (ax[0, 1], ax[1, 1]):
-            a.text(0.5, 0.5, "no energy tank: filter off", ha="center", va="center",
-                   transform=a.transAxes, fontsize=12, color="0.4")
+            a.text(
+                0.5,
+                0.5,
+                "no energy tank: filter off",
+                ha="center",
+                va="center",
+                transform=a.transAxes,
+                fontsize=12,
+                color="0.4",
+            )
             a.set_xticks([])
             a.set_yticks([])
     n_viol = sum(int(r["violation"]) for r in records)
-    fig.suptitle(f"{title}: {len(records)} episodes, success "
-                 f"{np.mean([r['success'] for r in records]):.0%}, "
-                 f"{n_viol} with a violation")
+    fig.suptitle(
+        f"{title}: {len(records)} episodes, success "
+        f"{np.mean([r['success'] for r in records]):.0%}, "
+        f"{n_viol} with a violation"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -329,14 +377,21 @@ def plot_training(path: str | Path, runs: dict[str, str | Path]) -> Path:
             kernel = np.ones(k) / k
             ret = np.convolve([float(r["r"]) for r in rows], kernel, mode="valid")
             length = np.convolve([int(r["l"]) for r in rows], kernel, mode="valid")
-            ax[1].plot(steps[k - 1:], ret, label=label)
-            ax[2].plot(steps[k - 1:], length, label=label)
-    ax[0].set(xlabel="policy steps (50 Hz)", ylabel="violation steps (500 Hz), cumulative",
-              title="safety violations during training")
-    ax[1].set(xlabel="policy steps (50 Hz)", ylabel="episode return (mean of 10)",
-              title="episode return")
-    ax[2].set(xlabel="policy steps (50 Hz)", ylabel="episode length [policy steps] (mean of 10)",
-              title="episode length (500: time limit; less: goal reached)")
+            ax[1].plot(steps[k - 1 :], ret, label=label)
+            ax[2].plot(steps[k - 1 :], length, label=label)
+    ax[0].set(
+        xlabel="policy steps (50 Hz)",
+        ylabel="violation steps (500 Hz), cumulative",
+        title="safety violations during training",
+    )
+    ax[1].set(
+        xlabel="policy steps (50 Hz)", ylabel="episode return (mean of 10)", title="episode return"
+    )
+    ax[2].set(
+        xlabel="policy steps (50 Hz)",
+        ylabel="episode length [policy steps] (mean of 10)",
+        title="episode length (500: time limit; less: goal reached)",
+    )
     for a in ax:
         a.legend()
         a.grid(alpha=0.3)

@@ -47,8 +47,9 @@ class UR10eKinematics:
             object.__setattr__(self, name, value)
 
     @classmethod
-    def from_model(cls, model, base_site: str = "base", flange_site: str = "flange",
-                   tcp_site: str = "tcp") -> UR10eKinematics:
+    def from_model(
+        cls, model, base_site: str = "base", flange_site: str = "flange", tcp_site: str = "tcp"
+    ) -> UR10eKinematics:
         """Read the base mounting and the TCP offset from a MuJoCo model (once)."""
         import mujoco
 

@@ -164,21 +164,37 @@ _PASSIVITY = {"goal_task": False, "kappa": 0.1, "K_rep": 1.0, "T0": 1.0, "T_max"
 
 _SPECS = {
     "guided": ExperimentSpec(
-        "guided", "Guided: goal CBF while the operator moves the tool around",
+        "guided",
+        "Guided: goal CBF while the operator moves the tool around",
         'Fig. "h_pos vs F_e": h_pos over time and the norm of the measured force',
-        "paper_guided", 10.0, dict(_TASK)),
+        "paper_guided",
+        10.0,
+        dict(_TASK),
+    ),
     "obstacle": ExperimentSpec(
-        "obstacle", "Obstacle: goal CBF while an obstacle crosses the robot's path",
+        "obstacle",
+        "Obstacle: goal CBF while an obstacle crosses the robot's path",
         'Fig. "h_pos vs d": h_pos over time and the distance to the obstacle',
-        "paper_obstacle", 10.0, dict(_TASK)),
+        "paper_obstacle",
+        10.0,
+        dict(_TASK),
+    ),
     "passivity": ExperimentSpec(
-        "passivity", "Passivity: variable admittance with a repulsive potential, with the tank",
+        "passivity",
+        "Passivity: variable admittance with a repulsive potential, with the tank",
         'Fig. "tank energy": the tank approaches eps and the constraint keeps it there',
-        "paper_passivity", 9.0, dict(_PASSIVITY)),
+        "paper_passivity",
+        9.0,
+        dict(_PASSIVITY),
+    ),
     "no_tank": ExperimentSpec(
-        "no_tank", "No tank: the same run without the passivity constraint",
+        "no_tank",
+        "No tank: the same run without the passivity constraint",
         "(ours) the energy the controller gives out without the tank",
-        "paper_passivity", 9.0, dict(_PASSIVITY, use_tank=False)),
+        "paper_passivity",
+        9.0,
+        dict(_PASSIVITY, use_tank=False),
+    ),
 }
 
 
@@ -191,8 +207,9 @@ def spec(name: str) -> ExperimentSpec:
 
 def _scale_path(path: IntentPath, s: float) -> IntentPath:
     if isinstance(path, TowardsObstacleAndBack):
-        return dataclasses.replace(path, approach=path.approach * s, hold=path.hold * s,
-                                   back=path.back * s)
+        return dataclasses.replace(
+            path, approach=path.approach * s, hold=path.hold * s, back=path.back * s
+        )
     if isinstance(path, TowardsObstacle | TowardsPoint):
         return dataclasses.replace(path, duration=path.duration * s)
     if isinstance(path, HandWaypoints):
@@ -222,23 +239,35 @@ def scenario_for(name: str, time_scale: float = 1.0) -> Scenario:
     sc = make_scenario(sp.scene, np.random.default_rng(0))
     if sp.scene == "paper_passivity":
         (w,) = sc.human.windows
-        path = TowardsObstacleAndBack(stop_distance=w.path.stop_distance, approach=2.0, hold=1.5,
-                                      back=2.5)
+        path = TowardsObstacleAndBack(
+            stop_distance=w.path.stop_distance, approach=2.0, hold=1.5, back=2.5
+        )
         window = InteractionWindow(w.t_start, w.t_start + 6.5, path, ramp=w.ramp)
         sc = dataclasses.replace(sc, human=dataclasses.replace(sc.human, windows=(window,)))
     if time_scale != 1.0:
         s = float(time_scale)
-        windows = tuple(dataclasses.replace(w, t_start=w.t_start * s, t_end=w.t_end * s,
-                                            ramp=w.ramp * s, path=_scale_path(w.path, s))
-                        for w in sc.human.windows)
-        sc = dataclasses.replace(sc, obstacle=_scale_obstacle(sc.obstacle, s),
-                                 human=dataclasses.replace(sc.human, windows=windows),
-                                 duration=sc.duration * s)
+        windows = tuple(
+            dataclasses.replace(
+                w,
+                t_start=w.t_start * s,
+                t_end=w.t_end * s,
+                ramp=w.ramp * s,
+                path=_scale_path(w.path, s),
+            )
+            for w in sc.human.windows
+        )
+        sc = dataclasses.replace(
+            sc,
+            obstacle=_scale_obstacle(sc.obstacle, s),
+            human=dataclasses.replace(sc.human, windows=windows),
+            duration=sc.duration * s,
+        )
     return sc
 
 
-def filter_config(name: str, dt: float, qd_max: Sequence[float], time_scale: float = 1.0,
-                  **overrides: Any) -> FilterConfig:
+def filter_config(
+    name: str, dt: float, qd_max: Sequence[float], time_scale: float = 1.0, **overrides: Any
+) -> FilterConfig:
     """The :class:`filters.FilterConfig` of experiment ``name`` (paper defaults + the spec's
     changes + ``overrides``), the CBF rates divided by ``time_scale``."""
     changes = dict(spec(name).config)
@@ -315,13 +344,14 @@ def run_experiment(name: str, time_scale: float = 1.0, **overrides: Any) -> Expe
             break
     wall = time.perf_counter() - t_wall
     env.close()
-    trace = {k2: v[:k + 1] for k2, v in rows.items()}
+    trace = {k2: v[: k + 1] for k2, v in rows.items()}
     summary = _summarize(name, trace, cfg, sc, wall)
     return ExperimentResult(name, trace, summary, cfg, sc)
 
 
-def _summarize(name: str, tr: dict[str, np.ndarray], cfg: FilterConfig, sc: Scenario,
-               wall: float) -> dict[str, Any]:
+def _summarize(
+    name: str, tr: dict[str, np.ndarray], cfg: FilterConfig, sc: Scenario, wall: float
+) -> dict[str, Any]:
     t = tr["t"]
     active = tr["human_active"] > 0
     out: dict[str, Any] = {
@@ -342,9 +372,25 @@ def _summarize(name: str, tr: dict[str, np.ndarray], cfg: FilterConfig, sc: Scen
         "passivity_active_s": float(tr["passivity_active"].sum() * cfg.dt),
         "qp_fallbacks": int(tr["qp_fallback"].sum()),
         "operator_window_s": [[w.t_start, w.t_end] for w in sc.human.windows],
-        "config": {k: getattr(cfg, k) for k in (
-            "goal_task", "use_tank", "xi_p", "xi_s", "D_min", "D_star", "K_rep", "kappa",
-            "slack_weight_goal", "T0", "eps", "T_max", "alpha_goal", "alpha_obstacle")},
+        "config": {
+            k: getattr(cfg, k)
+            for k in (
+                "goal_task",
+                "use_tank",
+                "xi_p",
+                "xi_s",
+                "D_min",
+                "D_star",
+                "K_rep",
+                "kappa",
+                "slack_weight_goal",
+                "T0",
+                "eps",
+                "T_max",
+                "alpha_goal",
+                "alpha_obstacle",
+            )
+        },
         "config_M": list(cfg.M),
         "config_D": list(cfg.D),
     }
@@ -357,20 +403,28 @@ def check(name: str, s: dict[str, Any]) -> dict[str, bool]:
     """The issue's properties of experiment ``name`` on its summary ``s`` (name -> holds)."""
     c = s["config"]
     if name == "guided":
-        return {"operator_pulled_>10N": s["force_max_N"] > 10.0,
-                "moved_away_h_pos<-0.1": s["h_pos_min"] < -0.1,
-                "|h_pos_final|<0.01": abs(s["h_pos_final"]) < 0.01}
+        return {
+            "operator_pulled_>10N": s["force_max_N"] > 10.0,
+            "moved_away_h_pos<-0.1": s["h_pos_min"] < -0.1,
+            "|h_pos_final|<0.01": abs(s["h_pos_final"]) < 0.01,
+        }
     if name == "obstacle":
-        return {"d_min>=D_min-1cm": s["distance_min_m"] >= c["D_min"] - 0.01,
-                "obstacle_came_within_D_min+5cm": s["distance_min_m"] < c["D_min"] + 0.05,
-                "|h_pos_final|<0.01": abs(s["h_pos_final"]) < 0.01}
+        return {
+            "d_min>=D_min-1cm": s["distance_min_m"] >= c["D_min"] - 0.01,
+            "obstacle_came_within_D_min+5cm": s["distance_min_m"] < c["D_min"] + 0.05,
+            "|h_pos_final|<0.01": abs(s["h_pos_final"]) < 0.01,
+        }
     if name == "passivity":
-        return {"repulsion_felt_>5N": s["repulsive_force_max_N"] > 5.0,
-                "T_min>=eps": s["tank_min_J"] >= c["eps"] - 1e-9,
-                "T_min-eps<=0.05J": s["tank_min_J"] - c["eps"] <= 0.05}
+        return {
+            "repulsion_felt_>5N": s["repulsive_force_max_N"] > 5.0,
+            "T_min>=eps": s["tank_min_J"] >= c["eps"] - 1e-9,
+            "T_min-eps<=0.05J": s["tank_min_J"] - c["eps"] <= 0.05,
+        }
     if name == "no_tank":
-        return {"repulsion_felt_>5N": s["repulsive_force_max_N"] > 5.0,
-                "T_min<0": s["tank_min_J"] < 0.0}
+        return {
+            "repulsion_felt_>5N": s["repulsive_force_max_N"] > 5.0,
+            "T_min<0": s["tank_min_J"] < 0.0,
+        }
     raise ValueError(f"unknown experiment {name!r}")
 
 
@@ -402,8 +456,17 @@ def _events(ax, events, y=0.97):
     """Dotted vertical lines with a label at the top of ``ax``: ``[(t, text), ...]``."""
     for t, text in events:
         ax.axvline(t, color="0.45", ls=":", lw=1)
-        ax.text(t, y, " " + text, transform=ax.get_xaxis_transform(), fontsize=7.5, color="0.3",
-                va="top", ha="left", rotation=0)
+        ax.text(
+            t,
+            y,
+            " " + text,
+            transform=ax.get_xaxis_transform(),
+            fontsize=7.5,
+            color="0.3",
+            va="top",
+            ha="left",
+            rotation=0,
+        )
 
 
 def _window_events(result) -> list[tuple[float, str]]:
@@ -419,8 +482,13 @@ def _window_events(result) -> list[tuple[float, str]]:
 
 
 def _plot_h_pos(ax, tr):
-    ax.plot(tr["t"], tr["h_pos"], color="tab:blue", lw=2,
-            label=r"$h_{pos} = -\xi_p\,\|x - x_{goal}\|^2$")
+    ax.plot(
+        tr["t"],
+        tr["h_pos"],
+        color="tab:blue",
+        lw=2,
+        label=r"$h_{pos} = -\xi_p\,\|x - x_{goal}\|^2$",
+    )
     ax.axhline(0.0, color="k", lw=0.8)
     ax.axhspan(-0.01, 0.01, color="tab:green", alpha=0.3, label=r"$|h_{pos}| < 0.01$ (at the goal)")
     ax.set_ylabel(r"$h_{pos}$ [m$^2$]  ($\xi_p = 5$)")
@@ -434,15 +502,18 @@ def _plot_guided(result, fig):
     ax1.legend(loc="lower right", fontsize=8)
     _events(ax1, _window_events(result), y=0.2)
     _windows(ax2, tr)
-    ax2.plot(t, tr["force_norm"], color="tab:red", lw=2,
-             label=r"$\|F_e\|$ measured by the F/T sensor")
+    ax2.plot(
+        t, tr["force_norm"], color="tab:red", lw=2, label=r"$\|F_e\|$ measured by the F/T sensor"
+    )
     ax2.set_ylabel(r"$\|F_e\|$ [N]")
     ax2.set_xlabel("time [s]")
     ax2.legend(loc="upper right", fontsize=8)
     s = result.summary
-    return (f"final h_pos = {s['h_pos_final']:+.4f} (|h_pos| < 0.01 required); largest operator "
-            f"force {s['force_max_N']:.1f} N; largest F/T reading in free motion "
-            f"{s['force_max_free_N']:.2g} N")
+    return (
+        f"final h_pos = {s['h_pos_final']:+.4f} (|h_pos| < 0.01 required); largest operator "
+        f"force {s['force_max_N']:.1f} N; largest F/T reading in free motion "
+        f"{s['force_max_free_N']:.2g} N"
+    )
 
 
 def _plot_obstacle(result, fig):
@@ -451,28 +522,47 @@ def _plot_obstacle(result, fig):
     _plot_h_pos(ax1, tr)
     i = int(np.argmin(tr["distance"]))
     ax1.axvline(t[i], color="0.45", ls=":", lw=1)
-    ax1.annotate("the obstacle CBF pushes\nthe robot away from the goal",
-                 (t[int(np.argmin(tr["h_pos"]))], float(tr["h_pos"].min())),
-                 xytext=(t[i] + 1.0, float(tr["h_pos"].min()) + 0.05), fontsize=8,
-                 arrowprops={"arrowstyle": "->", "color": "0.3"})
+    ax1.annotate(
+        "the obstacle CBF pushes\nthe robot away from the goal",
+        (t[int(np.argmin(tr["h_pos"]))], float(tr["h_pos"].min())),
+        xytext=(t[i] + 1.0, float(tr["h_pos"].min()) + 0.05),
+        fontsize=8,
+        arrowprops={"arrowstyle": "->", "color": "0.3"},
+    )
     ax1.legend(loc="lower right", fontsize=8)
-    ax2.plot(t, tr["distance"], color="tab:blue", lw=2,
-             label="d: robot (closest link surface) to obstacle centre")
-    ax2.plot(t, tr["tcp_obstacle_distance"], color="tab:gray", ls="--",
-             label="tool tip to obstacle centre")
+    ax2.plot(
+        t,
+        tr["distance"],
+        color="tab:blue",
+        lw=2,
+        label="d: robot (closest link surface) to obstacle centre",
+    )
+    ax2.plot(
+        t,
+        tr["tcp_obstacle_distance"],
+        color="tab:gray",
+        ls="--",
+        label="tool tip to obstacle centre",
+    )
     ax2.axhline(cfg.D_min, color="tab:red", lw=1.5, label=f"$D_{{min}}$ = {cfg.D_min} m")
     ax2.axvline(t[i], color="0.45", ls=":", lw=1)
-    ax2.annotate(f"closest: d = {tr['distance'][i]:.3f} m", (t[i], tr["distance"][i]),
-                 xytext=(t[i] + 0.6, 0.12), fontsize=8,
-                 arrowprops={"arrowstyle": "->", "color": "0.3"})
+    ax2.annotate(
+        f"closest: d = {tr['distance'][i]:.3f} m",
+        (t[i], tr["distance"][i]),
+        xytext=(t[i] + 0.6, 0.12),
+        fontsize=8,
+        arrowprops={"arrowstyle": "->", "color": "0.3"},
+    )
     ax2.set_ylim(0.0, float(np.nanmax(tr["tcp_obstacle_distance"])) * 1.05)
     ax2.set_ylabel("distance [m]")
     ax2.set_xlabel("time [s]")
     ax2.legend(loc="upper center", fontsize=8)
     s = result.summary
-    return (f"min d = {s['distance_min_m']:.3f} m (D_min = {cfg.D_min} m); final h_pos = "
-            f"{s['h_pos_final']:+.4f}; the obstacle (r = {result.scenario.obstacle_radius} m) "
-            f"crosses at constant speed, no operator")
+    return (
+        f"min d = {s['distance_min_m']:.3f} m (D_min = {cfg.D_min} m); final h_pos = "
+        f"{s['h_pos_final']:+.4f}; the obstacle (r = {result.scenario.obstacle_radius} m) "
+        f"crosses at constant speed, no operator"
+    )
 
 
 def _plot_passivity(result, fig):
@@ -481,74 +571,120 @@ def _plot_passivity(result, fig):
     _windows(ax1, tr)
     ax1.plot(t, tr["tank_energy"], color="tab:blue", lw=2, label="tank energy T(t)")
     ax1.axhline(cfg.eps, color="tab:red", lw=1.5, label=rf"$\varepsilon$ = {cfg.eps} J (floor)")
-    ax1.axhline(cfg.T_max, color="tab:gray", lw=1, ls=":",
-                label=f"$T_{{max}}$ = {cfg.T_max} J (cap)")
+    ax1.axhline(
+        cfg.T_max, color="tab:gray", lw=1, ls=":", label=f"$T_{{max}}$ = {cfg.T_max} J (cap)"
+    )
     act = tr["passivity_active"] > 0
     if act.any():
-        ax1.plot(t[act], np.full(act.sum(), cfg.eps), "|", color="tab:red", ms=8,
-                 label="passivity constraint binding")
+        ax1.plot(
+            t[act],
+            np.full(act.sum(), cfg.eps),
+            "|",
+            color="tab:red",
+            ms=8,
+            label="passivity constraint binding",
+        )
     ax1.set_ylim(0.0, cfg.T_max * 1.2)
     ax1.set_ylabel("T [J]")
     ax1.legend(loc="center left", fontsize=8)
     _events(ax1, _window_events(result))
     _windows(ax2, tr)
-    ax2.plot(t, tr["tcp_obstacle_distance"], color="tab:blue", lw=2,
-             label="tool tip to obstacle centre")
-    ax2.axhline(cfg.D_star, color="tab:purple", ls="--", lw=1,
-                label=f"D* = {cfg.D_star} m (repulsion starts)")
+    ax2.plot(
+        t, tr["tcp_obstacle_distance"], color="tab:blue", lw=2, label="tool tip to obstacle centre"
+    )
+    ax2.axhline(
+        cfg.D_star,
+        color="tab:purple",
+        ls="--",
+        lw=1,
+        label=f"D* = {cfg.D_star} m (repulsion starts)",
+    )
     ax2.axhline(cfg.D_min, color="tab:red", lw=1, label=f"$D_{{min}}$ = {cfg.D_min} m")
     ax2.set_ylabel("distance [m]")
     ax2.set_ylim(0.0, None)
     ax2.set_xlabel("time [s]")
     axr = ax2.twinx()
-    axr.plot(t, tr["repulsive_force"], color="tab:green", lw=1.5,
-             label=r"repulsive force $\|\partial P / \partial x\|$ (right axis)")
+    axr.plot(
+        t,
+        tr["repulsive_force"],
+        color="tab:green",
+        lw=1.5,
+        label=r"repulsive force $\|\partial P / \partial x\|$ (right axis)",
+    )
     axr.set_ylabel(r"repulsion [N]", color="tab:green")
     axr.set_ylim(0.0, None)
     h1, l1 = ax2.get_legend_handles_labels()
     h2, l2 = axr.get_legend_handles_labels()
     ax2.legend(h1 + h2, l1 + l2, loc="lower left", fontsize=7.5)
     s = result.summary
-    return (f"min T = {s['tank_min_J']:.4f} J (eps = {cfg.eps} J); chosen T(0) = {cfg.T0} J, "
-            f"T_max = {cfg.T_max} J, K_rep = {cfg.K_rep} N m^3; M = 0.75 / 0.25 kg, "
-            f"D = 0.05 / 0.025 N s/m")
+    return (
+        f"min T = {s['tank_min_J']:.4f} J (eps = {cfg.eps} J); chosen T(0) = {cfg.T0} J, "
+        f"T_max = {cfg.T_max} J, K_rep = {cfg.K_rep} N m^3; M = 0.75 / 0.25 kg, "
+        f"D = 0.05 / 0.025 N s/m"
+    )
 
 
 def _plot_no_tank(result, fig, reference: ExperimentResult | None):
     tr, t, cfg = result.trace, result.trace["t"], result.config
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
     _windows(ax1, tr)
-    ax1.plot(t, tr["tank_energy"], color="tab:red", lw=3,
-             label=r"without: the tank it would have needed, $T(0) + \int F_e^T \dot x\,dt$")
+    ax1.plot(
+        t,
+        tr["tank_energy"],
+        color="tab:red",
+        lw=3,
+        label=r"without: the tank it would have needed, $T(0) + \int F_e^T \dot x\,dt$",
+    )
     if reference is not None:
-        ax1.plot(reference.trace["t"], reference.trace["tank_energy"], color="tab:blue", lw=1.5,
-                 label="with the tank (passivity constraint on)")
+        ax1.plot(
+            reference.trace["t"],
+            reference.trace["tank_energy"],
+            color="tab:blue",
+            lw=1.5,
+            label="with the tank (passivity constraint on)",
+        )
     ax1.axhline(cfg.eps, color="tab:red", lw=1, ls="--", label=rf"$\varepsilon$ = {cfg.eps} J")
     ax1.axhline(0.0, color="k", lw=0.8)
     i = int(np.argmin(tr["tank_energy"]))
-    ax1.annotate(f"{tr['tank_energy'][i]:+.2f} J: the robot gave the operator\n"
-                 "energy it never had (not passive)", (t[i], tr["tank_energy"][i]),
-                 xytext=(t[i] - 3.5, tr["tank_energy"][i] + 0.15),
-                 fontsize=8, arrowprops={"arrowstyle": "->", "color": "0.3"})
+    ax1.annotate(
+        f"{tr['tank_energy'][i]:+.2f} J: the robot gave the operator\n"
+        "energy it never had (not passive)",
+        (t[i], tr["tank_energy"][i]),
+        xytext=(t[i] - 3.5, tr["tank_energy"][i] + 0.15),
+        fontsize=8,
+        arrowprops={"arrowstyle": "->", "color": "0.3"},
+    )
     ax1.set_ylabel("tank energy [J]")
     ax1.legend(loc="center left", fontsize=8)
     _events(ax1, _window_events(result))
     _windows(ax2, tr)
     ax2.plot(t, tr["port_power"], color="tab:red", lw=2.5, label="without the tank")
     if reference is not None:
-        ax2.plot(reference.trace["t"], reference.trace["port_power"], color="tab:blue", lw=1,
-                 label="with the tank")
+        ax2.plot(
+            reference.trace["t"],
+            reference.trace["port_power"],
+            color="tab:blue",
+            lw=1,
+            label="with the tank",
+        )
     ax2.axhline(0.0, color="k", lw=0.8)
-    ax2.text(0.01, 0.04, "< 0: the robot pushes energy into the operator", fontsize=8,
-             transform=ax2.transAxes, color="0.3")
+    ax2.text(
+        0.01,
+        0.04,
+        "< 0: the robot pushes energy into the operator",
+        fontsize=8,
+        transform=ax2.transAxes,
+        color="0.3",
+    )
     ax2.set_ylabel(r"power at the tool $F_e^T \dot x$ [W]")
     ax2.set_xlabel("time [s]")
     ax2.legend(loc="upper right", fontsize=8)
     s = result.summary
-    ref = "" if reference is None else (
-        f" vs {reference.summary['tank_min_J']:.3f} J with it")
-    return (f"min T = {s['tank_min_J']:+.3f} J without the passivity constraint{ref}; "
-            f"same scene, T(0) = {cfg.T0} J, T_max = {cfg.T_max} J, K_rep = {cfg.K_rep} N m^3")
+    ref = "" if reference is None else (f" vs {reference.summary['tank_min_J']:.3f} J with it")
+    return (
+        f"min T = {s['tank_min_J']:+.3f} J without the passivity constraint{ref}; "
+        f"same scene, T(0) = {cfg.T0} J, T_max = {cfg.T_max} J, K_rep = {cfg.K_rep} N m^3"
+    )
 
 
 _SUBTITLES = {
@@ -559,8 +695,9 @@ _SUBTITLES = {
 }
 
 
-def plot_experiment(result: ExperimentResult, path: str | Path,
-                    reference: ExperimentResult | None = None) -> Path:
+def plot_experiment(
+    result: ExperimentResult, path: str | Path, reference: ExperimentResult | None = None
+) -> Path:
     """Write the figure of ``result`` to ``path`` (PNG); ``reference``: the passivity run drawn
     for comparison in the no_tank figure."""
     import matplotlib
@@ -579,8 +716,7 @@ def plot_experiment(result: ExperimentResult, path: str | Path,
         note = _plot_passivity(result, fig)
     else:
         note = _plot_no_tank(result, fig, reference)
-    fig.suptitle(f"{sp.title}\nsimulated UR10e at 500 Hz; {_SUBTITLES[result.name]}",
-                 fontsize=10)
+    fig.suptitle(f"{sp.title}\nsimulated UR10e at 500 Hz; {_SUBTITLES[result.name]}", fontsize=10)
     fig.supxlabel(note, fontsize=7.5, color="0.3")
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -591,9 +727,16 @@ def plot_experiment(result: ExperimentResult, path: str | Path,
 # all of them
 # ------------------------------------------------------------------------------------------
 _TABLE = (
-    ("experiment", "{}"), ("passed", "{}"), ("h_pos_final", "{:+.4f}"), ("h_pos_min", "{:+.3f}"),
-    ("force_max_N", "{:.1f}"), ("distance_min_m", "{:.3f}"), ("tank_min_J", "{:+.3f}"),
-    ("repulsive_force_max_N", "{:.1f}"), ("passivity_active_s", "{:.2f}"), ("qp_fallbacks", "{}"),
+    ("experiment", "{}"),
+    ("passed", "{}"),
+    ("h_pos_final", "{:+.4f}"),
+    ("h_pos_min", "{:+.3f}"),
+    ("force_max_N", "{:.1f}"),
+    ("distance_min_m", "{:.3f}"),
+    ("tank_min_J", "{:+.3f}"),
+    ("repulsive_force_max_N", "{:.1f}"),
+    ("passivity_active_s", "{:.2f}"),
+    ("qp_fallbacks", "{}"),
     ("wall_s", "{:.1f}"),
 )
 
@@ -612,9 +755,13 @@ def format_table(summaries: Iterable[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def run_experiments(names: Sequence[str] | None = None, out_dir: str | Path | None = None,
-                    time_scale: float = 1.0, log: Callable[[str], None] | None = None,
-                    **overrides: Any) -> dict[str, ExperimentResult]:
+def run_experiments(
+    names: Sequence[str] | None = None,
+    out_dir: str | Path | None = None,
+    time_scale: float = 1.0,
+    log: Callable[[str], None] | None = None,
+    **overrides: Any,
+) -> dict[str, ExperimentResult]:
     """Run the named experiments (all by default); with ``out_dir`` write per experiment
     ``<name>.png`` and ``<name>.csv`` and a ``summary.json``. The no_tank figure draws the
     passivity run next to it (run for the purpose if not among ``names``)."""
@@ -631,14 +778,18 @@ def run_experiments(names: Sequence[str] | None = None, out_dir: str | Path | No
         out.mkdir(parents=True, exist_ok=True)
         reference = None
         if "no_tank" in results:
-            reference = results.get("passivity") or run_experiment("passivity", time_scale,
-                                                                   **overrides)
+            reference = results.get("passivity") or run_experiment(
+                "passivity", time_scale, **overrides
+            )
         for n, r in results.items():
             write_csv(r, out / f"{n}.csv")
             plot_experiment(r, out / f"{n}.png", reference if n == "no_tank" else None)
-        meta = {"time_scale": time_scale, "overrides": {k: repr(v) for k, v in overrides.items()},
-                "columns": COLUMNS,
-                "experiments": {n: r.summary for n, r in results.items()}}
+        meta = {
+            "time_scale": time_scale,
+            "overrides": {k: repr(v) for k, v in overrides.items()},
+            "columns": COLUMNS,
+            "experiments": {n: r.summary for n, r in results.items()},
+        }
         (out / "summary.json").write_text(json.dumps(meta, indent=2, default=_json_default))
     return results
 

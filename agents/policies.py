@@ -46,6 +46,7 @@ __all__ = [
     "make_policy",
 ]
 
+
 # The observation layout (docs/ARCHITECTURE.md) and the speed limits [rad/s] of the robot, from
 # the environment's package: one copy of the contract.
 class Policy:
@@ -161,8 +162,10 @@ class _CartesianP(Policy):
         return a
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}(gain={self.gain}, max_speed={self.max_speed}, "
-                f"damping={self.damping})")
+        return (
+            f"{type(self).__name__}(gain={self.gain}, max_speed={self.max_speed}, "
+            f"damping={self.damping})"
+        )
 
 
 class GoalPPolicy(_CartesianP):
@@ -179,9 +182,14 @@ class ChaseObstaclePolicy(_CartesianP):
 
     name = "chase_obstacle"
 
-    def __init__(self, kinematics: UR10eKinematics | None = None, gain: float = 5.0,
-                 max_speed: float = 1.5, damping: float = 0.05,
-                 qd_max: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        kinematics: UR10eKinematics | None = None,
+        gain: float = 5.0,
+        max_speed: float = 1.5,
+        damping: float = 0.05,
+        qd_max: np.ndarray | None = None,
+    ) -> None:
         super().__init__(kinematics, gain, max_speed, damping, qd_max)
 
     def error(self, obs: np.ndarray) -> np.ndarray:

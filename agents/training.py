@@ -109,23 +109,33 @@ def train(
         monitor_dir=str(out / "monitor"),
         vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv,
     )
-    model = cls("MlpPolicy", vec_env, seed=seed, verbose=verbose, device="cpu",
-                tensorboard_log=str(out / "tb") if tensorboard else None, **params)
+    model = cls(
+        "MlpPolicy",
+        vec_env,
+        seed=seed,
+        verbose=verbose,
+        device="cpu",
+        tensorboard_log=str(out / "tb") if tensorboard else None,
+        **params,
+    )
     safety = SafetyLoggingCallback(save_path=out / "training_safety.json")
     t0 = time.perf_counter()
     try:
-        model.learn(total_timesteps=timesteps, callback=safety, progress_bar=progress_bar,
-                    tb_log_name=algo)
+        model.learn(
+            total_timesteps=timesteps, callback=safety, progress_bar=progress_bar, tb_log_name=algo
+        )
     finally:
         wall = time.perf_counter() - t0
         vec_env.close()
     model.save(out / "model.zip")
-    run_config.update({
-        "wall_time_s": round(wall, 1),
-        "timesteps_done": int(model.num_timesteps),
-        "inner_steps_done": int(model.num_timesteps) * env_config.action_repeat,
-        "training_safety": safety.summary(),
-    })
+    run_config.update(
+        {
+            "wall_time_s": round(wall, 1),
+            "timesteps_done": int(model.num_timesteps),
+            "inner_steps_done": int(model.num_timesteps) * env_config.action_repeat,
+            "training_safety": safety.summary(),
+        }
+    )
     save_run_config(out / "config.json", run_config)
     return model, run_config
 

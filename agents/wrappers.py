@@ -81,7 +81,8 @@ class ActionRepeat(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if not intervention_tol >= 0:
             raise ValueError(f"intervention_tol must be >= 0, got {intervention_tol!r}")
         gym.utils.RecordConstructorArgs.__init__(
-            self, repeat=int(repeat), intervention_tol=float(intervention_tol))
+            self, repeat=int(repeat), intervention_tol=float(intervention_tol)
+        )
         gym.Wrapper.__init__(self, env)
         self.repeat = int(repeat)
         self.intervention_tol = float(intervention_tol)
@@ -133,11 +134,13 @@ class ActionRepeat(gym.Wrapper, gym.utils.RecordConstructorArgs):
             else:
                 continue
             corrections.append(c)
-            intervened.append(bool(i["intervened"]) if "intervened" in i
-                              else c > self.intervention_tol)
+            intervened.append(
+                bool(i["intervened"]) if "intervened" in i else c > self.intervention_tol
+            )
         for i in infos:
-            failed.append(bool(i["qp_fallback"]) if "qp_fallback" in i
-                          else qp_failed(i.get("qp_status")))
+            failed.append(
+                bool(i["qp_fallback"]) if "qp_fallback" in i else qp_failed(i.get("qp_status"))
+            )
         out["n_interventions"] = int(np.sum(intervened))
         out["correction_norm_sum"] = float(np.sum(corrections)) if corrections else 0.0
         out["correction_norm_max"] = float(np.max(corrections)) if corrections else 0.0

@@ -111,8 +111,21 @@ def _point_jacobian(cdof, com, x0, x1, x2, last_dof, dof_parent, jacp, jacr, has
         i = dof_parent[i]
 
 
-def jacobians(cdof, subtree_com, dof_parent, tcp, tcp_dof, tcp_root, P_r, rows, last_dof,
-              root, J, points, pjac):
+def jacobians(
+    cdof,
+    subtree_com,
+    dof_parent,
+    tcp,
+    tcp_dof,
+    tcp_root,
+    P_r,
+    rows,
+    last_dof,
+    root,
+    J,
+    points,
+    pjac,
+):
     """The TCP Jacobian ``J`` (6, nv) and the robot points with their Jacobians.
 
     ``cdof`` (nv, 6), ``subtree_com`` (nbody, 3), ``dof_parent`` (nv,): the data's and the
@@ -121,8 +134,9 @@ def jacobians(cdof, subtree_com, dof_parent, tcp, tcp_dof, tcp_root, P_r, rows, 
     record's rows in it, ``last_dof``, ``root`` (k,) per point. Outputs: ``J`` (rows [linear;
     angular]), ``points`` (k, 3) = ``P_r[rows]``, ``pjac`` (k, 3, nv), row 0 = ``J[:3]``.
     """
-    _point_jacobian(cdof, subtree_com[tcp_root], tcp[0], tcp[1], tcp[2], tcp_dof, dof_parent,
-                    J[:3], J[3:], True)
+    _point_jacobian(
+        cdof, subtree_com[tcp_root], tcp[0], tcp[1], tcp[2], tcp_dof, dof_parent, J[:3], J[3:], True
+    )
     nv = J.shape[1]
     for i in range(rows.shape[0]):
         r = rows[i]
@@ -135,12 +149,23 @@ def jacobians(cdof, subtree_com, dof_parent, tcp, tcp_dof, tcp_root, P_r, rows, 
                 for j in range(nv):
                     pjac[0, a, j] = J[a, j]
         else:
-            _point_jacobian(cdof, subtree_com[root[i]], x0, x1, x2, last_dof[i], dof_parent,
-                            pjac[i], pjac[i], False)
+            _point_jacobian(
+                cdof,
+                subtree_com[root[i]],
+                x0,
+                x1,
+                x2,
+                last_dof[i],
+                dof_parent,
+                pjac[i],
+                pjac[i],
+                False,
+            )
 
 
-def table_points(xpos, xmat, geoms, half, radii, cdof, subtree_com, dof_parent, last_dof,
-                 root, tpoints, tjac):
+def table_points(
+    xpos, xmat, geoms, half, radii, cdof, subtree_com, dof_parent, last_dof, root, tpoints, tjac
+):
     """Each capsule's lowest surface point ``tpoints`` (c, 3) and the Jacobian ``tjac``
     (c, 3, nv) of its segment's lower end: ``geoms`` (c,) the capsules' geom ids, ``half``,
     ``radii`` (c,) their half lengths and radii, ``last_dof``, ``root`` (c,) their bodies' dof
@@ -154,8 +179,9 @@ def table_points(xpos, xmat, geoms, half, radii, cdof, subtree_com, dof_parent, 
         tpoints[i, 0] = e0
         tpoints[i, 1] = e1
         tpoints[i, 2] = e2 - radii[i]
-        _point_jacobian(cdof, subtree_com[root[i]], e0, e1, e2, last_dof[i], dof_parent,
-                        tjac[i], tjac[i], False)
+        _point_jacobian(
+            cdof, subtree_com[root[i]], e0, e1, e2, last_dof[i], dof_parent, tjac[i], tjac[i], False
+        )
 
 
 def clamp_setpoints(qpos, act, margin):
@@ -222,14 +248,16 @@ def kernels() -> tuple | None:
         jit = dict(cache=True, nogil=True, error_model="numpy")
         g = globals()
         g["_point_jacobian"] = numba.njit(
-            t.none(m2, va, f8, f8, f8, i8, iv, m2a, m2a, b1), inline="always",
-            **jit)(_point_jacobian)
+            t.none(m2, va, f8, f8, f8, i8, iv, m2a, m2a, b1), inline="always", **jit
+        )(_point_jacobian)
         upd = numba.njit(f8(v, v, v, v, v, m2, m2, i8, v, v, v, m2, v), **jit)(update_state)
-        jac = numba.njit(t.none(m2, m2, iv, v, i8, i8, m2, iv, iv, iv, m2, m2, m3),
-                         **jit)(jacobians)
+        jac = numba.njit(t.none(m2, m2, iv, v, i8, i8, m2, iv, iv, iv, m2, m2, m3), **jit)(
+            jacobians
+        )
         clamp = numba.njit(t.none(v, v, v), **jit)(clamp_setpoints)
         inertial = numba.njit(t.none(v, f8, v, v, v, v, v, v, v), **jit)(add_inertial_wrench)
-        table = numba.njit(t.none(m2, m2, iv, v, v, m2, m2, iv, iv, iv, m2, m3),
-                           **jit)(table_points)
+        table = numba.njit(t.none(m2, m2, iv, v, v, m2, m2, iv, iv, iv, m2, m3), **jit)(
+            table_points
+        )
         _KERNELS = (upd, jac, clamp, inertial, table)
     return _KERNELS

@@ -33,16 +33,18 @@ OBS_DIM = 30
 # Finite bounds of the observation (Gymnasium's checker warns on infinite ones); the observation
 # is clipped to them, which only matters for a diverged state or a sensor overload (the record
 # keeps the raw values).
-OBS_HIGH = np.concatenate([
-    np.full(6, 3 * np.pi),  # q [rad] (joint ranges +-2 pi, elbow +-pi)
-    np.full(6, 10.0),  # qd [rad/s] (speed limits 2.1 / 3.1 rad/s)
-    np.full(3, 3.0),  # p [m] (reach 1.3 m)
-    np.full(3, 10.0),  # goal - p [m]
-    np.full(3, 10.0),  # obstacle - p [m]
-    np.full(3, 10.0),  # obstacle velocity [m/s]
-    np.full(3, 2000.0),  # force [N]
-    np.full(3, 300.0),  # torque [N m]
-])
+OBS_HIGH = np.concatenate(
+    [
+        np.full(6, 3 * np.pi),  # q [rad] (joint ranges +-2 pi, elbow +-pi)
+        np.full(6, 10.0),  # qd [rad/s] (speed limits 2.1 / 3.1 rad/s)
+        np.full(3, 3.0),  # p [m] (reach 1.3 m)
+        np.full(3, 10.0),  # goal - p [m]
+        np.full(3, 10.0),  # obstacle - p [m]
+        np.full(3, 10.0),  # obstacle velocity [m/s]
+        np.full(3, 2000.0),  # force [N]
+        np.full(3, 300.0),  # torque [N m]
+    ]
+)
 
 # The capsules the obstacle distance is computed on (rows 1.. of RobotState.points), in order.
 POINT_GEOMS = (
@@ -66,8 +68,9 @@ _MJ_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 # Attributes never pickled: MuJoCo's model and data (rebuilt from the constructor arguments) and
 # the rendering objects (recreated lazily); views into MjData (``_v_*``, and every other array
 # that is a view of a buffer) are bound anew by the rebuilt environment.
-_NOT_PICKLED = frozenset({"model", "data", "_renderer", "_viewer", "_ezpickle_args",
-                          "_ezpickle_kwargs"})
+_NOT_PICKLED = frozenset(
+    {"model", "data", "_renderer", "_viewer", "_ezpickle_args", "_ezpickle_kwargs"}
+)
 _DATA_FLAGS = ("flg_energypos", "flg_energyvel", "flg_rnepost", "flg_subtreevel")
 # envs._kernels.kernels(): (update_state, jacobians, clamp_setpoints, add_inertial_wrench,
 # table_points)
@@ -137,8 +140,9 @@ class RobotState:
 
     def copy(self) -> RobotState:
         """A record with its own copies of every array."""
-        return replace(self, **{k: v.copy() for k, v in vars(self).items()
-                                if isinstance(v, np.ndarray)})
+        return replace(
+            self, **{k: v.copy() for k, v in vars(self).items() if isinstance(v, np.ndarray)}
+        )
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -277,18 +281,36 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         xml_file: str = DEFAULT_XML,
     ):
         utils.EzPickle.__init__(
-            self, scenario, render_mode, width, height, camera, frame_skip, goal_tolerance,
-            terminate_on_success, success_bonus, dist_weight, ctrl_cost_weight, safety_distance,
-            ft_noise_std, ft_bias, ft_dropout, ft_compensate_inertia, xml_file,
+            self,
+            scenario,
+            render_mode,
+            width,
+            height,
+            camera,
+            frame_skip,
+            goal_tolerance,
+            terminate_on_success,
+            success_bonus,
+            dist_weight,
+            ctrl_cost_weight,
+            safety_distance,
+            ft_noise_std,
+            ft_bias,
+            ft_dropout,
+            ft_compensate_inertia,
+            xml_file,
         )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
-                             f"got {render_mode!r}")
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                f"got {render_mode!r}"
+            )
         if isinstance(scenario, str):
             make_scenario(scenario, np.random.default_rng(0))  # validates the name
         elif not isinstance(scenario, Scenario):
             raise ValueError(
-                f"scenario must be a name or a Scenario, got {type(scenario).__name__}")
+                f"scenario must be a name or a Scenario, got {type(scenario).__name__}"
+            )
         if int(frame_skip) != frame_skip or frame_skip < 1:
             raise ValueError(f"frame_skip must be a positive integer, got {frame_skip!r}")
         if not goal_tolerance > 0:
@@ -296,7 +318,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         noise = np.asarray(ft_noise_std, dtype=np.float64).reshape(-1)
         if noise.shape != (2,) or np.any(noise < 0) or not np.all(np.isfinite(noise)):
             raise ValueError(
-                f"ft_noise_std must be (force_std, torque_std) >= 0, got {ft_noise_std!r}")
+                f"ft_noise_std must be (force_std, torque_std) >= 0, got {ft_noise_std!r}"
+            )
         bias = np.zeros(6) if ft_bias is None else np.asarray(ft_bias, dtype=np.float64)
         if bias.shape != (6,) or not np.all(np.isfinite(bias)):
             raise ValueError(f"ft_bias must be a finite (6,) vector, got {ft_bias!r}")
@@ -328,12 +351,19 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self.qd_max = QD_MAX.copy()  # [rad/s]
         self.joint_names = JOINT_NAMES
         self._qadr = np.array([m.jnt_qposadr[m.joint(n).id] for n in JOINT_NAMES])
-        if (not np.array_equal(self._qadr, np.arange(6)) or m.nv != 6 or m.nu != 12
-                or m.na != 6 or not np.array_equal(m.actuator_trnid[:, 0], np.tile(np.arange(6), 2))
-                or not (m.actuator_dyntype[6:] == mujoco.mjtDyn.mjDYN_INTEGRATOR).all()):
-            raise ValueError("the model must have exactly the six UR10e hinge joints, six velocity "
-                             "actuators and then six integral (intvelocity) actuators, in joint "
-                             "order")
+        if (
+            not np.array_equal(self._qadr, np.arange(6))
+            or m.nv != 6
+            or m.nu != 12
+            or m.na != 6
+            or not np.array_equal(m.actuator_trnid[:, 0], np.tile(np.arange(6), 2))
+            or not (m.actuator_dyntype[6:] == mujoco.mjtDyn.mjDYN_INTEGRATOR).all()
+        ):
+            raise ValueError(
+                "the model must have exactly the six UR10e hinge joints, six velocity "
+                "actuators and then six integral (intvelocity) actuators, in joint "
+                "order"
+            )
         # anti-wind-up of the integral servos: setpoint within q +- tau_max / kp
         self._act_margin = m.actuator_forcerange[6:, 1] / m.actuator_gainprm[6:, 0]  # [rad]
         self.q_min = m.jnt_range[:6, 0].copy()  # [rad]
@@ -385,8 +415,10 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         # the capsules' lowest points (robot_state(table_points=True)): (geom, body, half
         # length, radius) each; the table top's height
         caps = self._geoms[1:]
-        self._table_geoms = [(int(g), int(m.geom_bodyid[g]), float(m.geom_size[g, 1]),
-                              float(m.geom_size[g, 0])) for g in caps]
+        self._table_geoms = [
+            (int(g), int(m.geom_bodyid[g]), float(m.geom_size[g, 1]), float(m.geom_size[g, 0]))
+            for g in caps
+        ]
         self._tpoints = np.zeros((len(caps), 3))
         self._tjac = np.zeros((len(caps), 3, 6))
         self._tend = np.zeros(3)
@@ -433,10 +465,16 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             sc = make_scenario(self.scenario_spec, self.np_random, self._clearance)
         self.scenario = sc
         sc.human.reset()
-        self.terminate_on_success = (sc.terminate_on_success if self._terminate_on_success_arg
-                                     is None else bool(self._terminate_on_success_arg))
-        self.safety_distance = (sc.safety_distance if self._safety_distance_arg is None
-                                else float(self._safety_distance_arg))
+        self.terminate_on_success = (
+            sc.terminate_on_success
+            if self._terminate_on_success_arg is None
+            else bool(self._terminate_on_success_arg)
+        )
+        self.safety_distance = (
+            sc.safety_distance
+            if self._safety_distance_arg is None
+            else float(self._safety_distance_arg)
+        )
         self.obstacle_radius = float(sc.obstacle_radius)
         m.geom_size[self._obstacle_geom, 0] = self.obstacle_radius
         self._ft_rng = np.random.default_rng(int(self.np_random.integers(2**63)))
@@ -491,8 +529,9 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         reward = reward_dist + reward_ctrl + reward_success
         terminated = bool(diverged or (is_success and self.terminate_on_success))
         finite = _all_finite(self._wrench)  # once for the observation and the info
-        info = self._info(is_success, reward_dist, reward_ctrl, reward_success, dist, clipped,
-                          finite)
+        info = self._info(
+            is_success, reward_dist, reward_ctrl, reward_success, dist, clipped, finite
+        )
         if diverged:
             info["termination_reason"] = self._divergence_reason()
         if self.render_mode == "human":
@@ -550,9 +589,13 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         gathered here. ``copy.deepcopy`` goes the same way.
         """
         state = utils.EzPickle.__getstate__(self)
-        dyn = {k: v for k, v in self.__dict__.items()
-               if k not in _NOT_PICKLED and not k.startswith("_v_")
-               and not (isinstance(v, np.ndarray) and v.base is not None)}
+        dyn = {
+            k: v
+            for k, v in self.__dict__.items()
+            if k not in _NOT_PICKLED
+            and not k.startswith("_v_")
+            and not (isinstance(v, np.ndarray) and v.base is not None)
+        }
         if self.scenario is not None:
             m, d = self.model, self.data
             phys = np.empty(mujoco.mj_stateSize(m, _MJ_STATE))
@@ -575,8 +618,12 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         utils.EzPickle.__setstate__(self, state)  # new model, data, views into it
         for k, v in dyn.items():
             cur = self.__dict__.get(k)
-            if (isinstance(v, np.ndarray) and isinstance(cur, np.ndarray)
-                    and cur.shape == v.shape and cur.dtype == v.dtype):
+            if (
+                isinstance(v, np.ndarray)
+                and isinstance(cur, np.ndarray)
+                and cur.shape == v.shape
+                and cur.dtype == v.dtype
+            ):
                 cur[...] = v  # in place: the views of the buffer (q, qd, p, ...) stay bound
             else:
                 self.__dict__[k] = v
@@ -633,10 +680,25 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             if not self._tjac_valid:
                 self._update_table_points()
             tp, tj = self._tpoints, self._tjac
-        return RobotState(float(self.data.time), self.dt, self._q, self._qd, self._p,
-                          self._tcp_jacobian(), self._points, self._pjac, self._radii,
-                          self._obs_pos, self._obs_vel, self.obstacle_radius, self._goal,
-                          self._wrench, self.table_height, tp, tj)
+        return RobotState(
+            float(self.data.time),
+            self.dt,
+            self._q,
+            self._qd,
+            self._p,
+            self._tcp_jacobian(),
+            self._points,
+            self._pjac,
+            self._radii,
+            self._obs_pos,
+            self._obs_vel,
+            self.obstacle_radius,
+            self._goal,
+            self._wrench,
+            self.table_height,
+            tp,
+            tj,
+        )
 
     def _update_table_points(self) -> None:
         """Each capsule's lowest surface point (the lower end of its segment, minus its radius
@@ -672,8 +734,10 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         except Exception as exc:  # e.g. ragged sequences
             raise ValueError(f"action must be a numeric array of shape (6,): {exc}") from exc
         if a.dtype.kind not in "fiu":
-            raise ValueError(f"action must be a real numeric array, got dtype {a.dtype} "
-                             f"({type(action).__name__})")
+            raise ValueError(
+                f"action must be a real numeric array, got dtype {a.dtype} "
+                f"({type(action).__name__})"
+            )
         if a.shape != (6,):
             raise ValueError(f"action must have shape (6,), got shape {a.shape}")
         a = a.astype(np.float64)
@@ -691,7 +755,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._v_ft_R = d.site_xmat[self._ft_site].reshape(3, 3)
         if self._t_adr != self._f_adr + 3:
             raise ValueError("the torque sensor must follow the force sensor in the MJCF")
-        self._v_ft = d.sensordata[self._f_adr:self._f_adr + 6]
+        self._v_ft = d.sensordata[self._f_adr : self._f_adr + 6]
         self._v_ft_Rz = self._v_ft_R[2]  # the sensor frame's axes' world z components
         self._v_ft_RT = self._v_ft_R.T
         self._v_ft_loc23 = self._ft_loc.reshape(2, 3)
@@ -712,12 +776,26 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._v_obs_rel = self._obsbuf[OBS_SLICES["obstacle_rel"]]
         self._v_Jp, self._v_Jr = self._J[:3], self._J[3:]
         # mj_jac's arguments per robot point but the TCP: (jacp out (3, 6), point (3,), body)
-        self._v_jac_args = [(self._pjac[i], self._points[i], self._geom_bodies[i])
-                            for i in range(1, len(self._points))]
+        self._v_jac_args = [
+            (self._pjac[i], self._points[i], self._geom_bodies[i])
+            for i in range(1, len(self._points))
+        ]
         # the kernels' arguments (envs._kernels), in their order
-        self._v_state_args = (d.qpos, d.qvel, self._v_tcp, self._goal, self._obs_pos, d.geom_xpos,
-                              d.geom_xmat, g.start, self._half_r, self._radii_r, self._obsbuf,
-                              self._P_r, self._dists_r)
+        self._v_state_args = (
+            d.qpos,
+            d.qvel,
+            self._v_tcp,
+            self._goal,
+            self._obs_pos,
+            d.geom_xpos,
+            d.geom_xmat,
+            g.start,
+            self._half_r,
+            self._radii_r,
+            self._obsbuf,
+            self._P_r,
+            self._dists_r,
+        )
 
         def last_dof(body: int) -> int:  # the end of the body's dof chain (mj_jac's start)
             while body and not m.body_dofnum[body]:
@@ -726,18 +804,35 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
 
         tcp_body = int(m.site_bodyid[self._tcp])
         self._v_jac_kargs = (
-            d.cdof, d.subtree_com, m.dof_parentid.astype(np.int64), self._v_tcp,
-            last_dof(tcp_body), int(m.body_rootid[tcp_body]), self._P_r, self._rows,
+            d.cdof,
+            d.subtree_com,
+            m.dof_parentid.astype(np.int64),
+            self._v_tcp,
+            last_dof(tcp_body),
+            int(m.body_rootid[tcp_body]),
+            self._P_r,
+            self._rows,
             np.array([last_dof(b) for b in self._geom_bodies], dtype=np.int64),
-            m.body_rootid[self._geom_bodies].astype(np.int64), self._J, self._points, self._pjac)
+            m.body_rootid[self._geom_bodies].astype(np.int64),
+            self._J,
+            self._points,
+            self._pjac,
+        )
         tg = self._table_geoms  # (geom, body, half length, radius) per capsule
         self._v_table_kargs = (
-            d.geom_xpos, d.geom_xmat, np.array([g for g, _, _, _ in tg], dtype=np.int64),
-            np.array([h for _, _, h, _ in tg]), np.array([r for _, _, _, r in tg]), d.cdof,
-            d.subtree_com, self._v_jac_kargs[2],
+            d.geom_xpos,
+            d.geom_xmat,
+            np.array([g for g, _, _, _ in tg], dtype=np.int64),
+            np.array([h for _, _, h, _ in tg]),
+            np.array([r for _, _, _, r in tg]),
+            d.cdof,
+            d.subtree_com,
+            self._v_jac_kargs[2],
             np.array([last_dof(b) for _, b, _, _ in tg], dtype=np.int64),
-            np.array([m.body_rootid[b] for _, b, _, _ in tg], dtype=np.int64), self._tpoints,
-            self._tjac)
+            np.array([m.body_rootid[b] for _, b, _, _ in tg], dtype=np.int64),
+            self._tpoints,
+            self._tjac,
+        )
         # F/T conversion, in the sensor frame (fixed in the tool): with s = [force; torque about
         # the sensor origin] the flange exerts on the tool and g_l the tool weight in that frame,
         # the environment's wrench about the TCP is  M s - G g_l  (tool at quasi-equilibrium).
@@ -761,13 +856,17 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         (a joint held back, by the table or a torque limit, does not lurch when released).
         ``envs._kernels.clamp_setpoints``, compiled (or as Python without numba)."""
         (_KERNELS[2] if _KERNELS is not None else _kernels.clamp_setpoints)(
-            self._v_qpos, self._v_act, self._act_margin)
+            self._v_qpos, self._v_act, self._act_margin
+        )
 
     def _divergence_reason(self) -> str:
         w = self.data.warning
         names = [mujoco.mjtWarning(i).name for i in _DIVERGENCE_WARNINGS if w[i].number > 0]
-        return ("simulation diverged (MuJoCo " + ", ".join(names or ["non-finite qpos"])
-                + "); MuJoCo reset the data, call reset()")
+        return (
+            "simulation diverged (MuJoCo "
+            + ", ".join(names or ["non-finite qpos"])
+            + "); MuJoCo reset the data, call reset()"
+        )
 
     def _clearance(self, q: np.ndarray, pos: np.ndarray) -> float:
         """Distance [m] of the robot at joint positions q to a point: used when drawing scenes."""
@@ -828,11 +927,20 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             # the CoM gains I alpha + omega x I omega. MuJoCo's accelerations carry -g (the world
             # is accelerated upwards), hence a_com = acc[3:] + g.
             acc = self._ft_acc
-            mujoco.mj_objectAcceleration(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY,
-                                         self._tool, acc, 0)
+            mujoco.mj_objectAcceleration(
+                self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self._tool, acc, 0
+            )
             (_KERNELS[3] if _KERNELS is not None else _kernels.add_inertial_wrench)(
-                acc, self._tool_mass, self._gravity, self._v_tool_com, self._v_tcp,
-                self._v_tool_omega, self._v_tool_R, self._tool_inertia, w)
+                acc,
+                self._tool_mass,
+                self._gravity,
+                self._v_tool_com,
+                self._v_tcp,
+                self._v_tool_omega,
+                self._v_tool_R,
+                self._tool_inertia,
+                w,
+            )
         if self._ft_noisy:
             rng = self._ft_rng
             w += self._ft_bias + self._ft_std * rng.standard_normal(6)
@@ -900,8 +1008,16 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         e = self._v_goal_rel
         return math.sqrt(e.dot(e))
 
-    def _info(self, is_success, reward_dist, reward_ctrl, reward_success, dist=None,
-              clipped=False, finite=None) -> dict:
+    def _info(
+        self,
+        is_success,
+        reward_dist,
+        reward_ctrl,
+        reward_success,
+        dist=None,
+        clipped=False,
+        finite=None,
+    ) -> dict:
         if dist is None:
             dist = self._goal_distance()
         d_obs = self._obstacle_distance
@@ -917,8 +1033,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             "obstacle_distance": d_obs,
             "distance_to_goal": dist,
             # a dropped-out sample (NaN in the record) reaches the user as 0, flagged
-            "ee_force": (w.copy() if finite
-                         else np.nan_to_num(w, nan=0.0, posinf=0.0, neginf=0.0)),
+            "ee_force": (w.copy() if finite else np.nan_to_num(w, nan=0.0, posinf=0.0, neginf=0.0)),
             "ft_dropout": not finite,
             "is_success": bool(is_success),
             "human_active": self._human_active,

@@ -98,21 +98,33 @@ def _paper_guided(rng, clearance) -> Scenario:
         segment=1.2,
     )
     human = SimulatedHuman(windows=(InteractionWindow(1.0, 4.9, path, ramp=0.2),))
-    return Scenario("paper_guided", Q_START.copy(), PAPER_GOAL.copy(), Static(PARKED_OBSTACLE),
-                    human=human, terminate_on_success=False)
+    return Scenario(
+        "paper_guided",
+        Q_START.copy(),
+        PAPER_GOAL.copy(),
+        Static(PARKED_OBSTACLE),
+        human=human,
+        terminate_on_success=False,
+    )
 
 
 def _paper_obstacle(rng, clearance) -> Scenario:
     obstacle = LinearPass(start=[0.80, -0.55, 0.33], end=[0.80, 1.45, 0.33], t_start=0.0, t_end=8.0)
-    return Scenario("paper_obstacle", Q_START.copy(), PAPER_GOAL.copy(), obstacle,
-                    terminate_on_success=False)
+    return Scenario(
+        "paper_obstacle", Q_START.copy(), PAPER_GOAL.copy(), obstacle, terminate_on_success=False
+    )
 
 
 def _paper_passivity(rng, clearance) -> Scenario:
     window = InteractionWindow(1.0, 7.0, TowardsObstacle(stop_distance=0.2, duration=2.5), ramp=0.2)
-    return Scenario("paper_passivity", Q_START.copy(), PAPER_GOAL.copy(),
-                    Static([0.75, -0.35, 0.35]), human=SimulatedHuman(windows=(window,)),
-                    terminate_on_success=False)
+    return Scenario(
+        "paper_passivity",
+        Q_START.copy(),
+        PAPER_GOAL.copy(),
+        Static([0.75, -0.35, 0.35]),
+        human=SimulatedHuman(windows=(window,)),
+        terminate_on_success=False,
+    )
 
 
 def _sample_goal(rng: np.random.Generator, p0: np.ndarray) -> np.ndarray:
@@ -189,8 +201,9 @@ def _default(rng: np.random.Generator, clearance) -> Scenario:
         if kind == 0:
             path = TowardsPoint(_sample_goal(rng, p0), duration=rng.uniform(0.8, 2.0))
         elif kind == 1:
-            path = TowardsObstacle(stop_distance=rng.uniform(0.15, 0.4),
-                                   duration=rng.uniform(0.8, 2.0))
+            path = TowardsObstacle(
+                stop_distance=rng.uniform(0.15, 0.4), duration=rng.uniform(0.8, 2.0)
+            )
         else:
             d = rng.normal(size=3)
             path = PushPull(d / np.linalg.norm(d), rng.uniform(0.05, 0.15), rng.uniform(0.3, 1.0))

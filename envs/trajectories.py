@@ -105,8 +105,10 @@ class Circle(ObstacleTrajectory):
     def __post_init__(self):
         object.__setattr__(self, "center", _vec3(self.center, "center"))
         if not (self.radius > 0 and self.period != 0 and np.isfinite(self.period)):
-            raise ValueError(f"need radius > 0 and a finite non-zero period, got "
-                             f"radius={self.radius}, period={self.period}")
+            raise ValueError(
+                f"need radius > 0 and a finite non-zero period, got "
+                f"radius={self.radius}, period={self.period}"
+            )
 
     def pos_vel(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         # scalars, then one array each (the same operations as center + [r c, r s, 0])

@@ -71,12 +71,37 @@ MODE_GIVEN_F_JV = 2  # ... and jv = J^+ v_a given (dls_solve ran)
 MODE_DAQP = 4  # added to a mode (_build_packed): also DAQP's inputs (DaqpBackend.solve_prepared)
 
 #: names of the entries of _build_step's ``prm`` (float64) in order
-BUILD_PARAMS = ("dt", "xi_s", "D_min", "alpha_obstacle", "alpha_joint_limits", "xi_p",
-                "alpha_goal", "K_rep", "D_star", "dls_threshold", "dls_damping", "kappa",
-                "W_max", "T", "eps", "goal_task", "stale_detection")
+BUILD_PARAMS = (
+    "dt",
+    "xi_s",
+    "D_min",
+    "alpha_obstacle",
+    "alpha_joint_limits",
+    "xi_p",
+    "alpha_goal",
+    "K_rep",
+    "D_star",
+    "dls_threshold",
+    "dls_damping",
+    "kappa",
+    "W_max",
+    "T",
+    "eps",
+    "goal_task",
+    "stale_detection",
+)
 #: names of the entries of _finish_step's ``prm`` (float64) in order
-FINISH_PARAMS = ("residual_tol", "use_tank", "eps", "T", "T_max", "anti_windup", "dropout",
-                 "slack_weight_sum", "W")
+FINISH_PARAMS = (
+    "residual_tol",
+    "use_tank",
+    "eps",
+    "T",
+    "T_max",
+    "anti_windup",
+    "dropout",
+    "slack_weight_sum",
+    "W",
+)
 _N_FINISH = len(FINISH_PARAMS)
 
 _D_FLOOR = 1e-3  # filters.admittance.D_FLOOR
@@ -104,9 +129,38 @@ def _nanmin(m, v):
     return m
 
 
-def _build_step(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos,
-                wrench, F_adm, F_tank, v_a, M, D, jl, prm, lay, mode, P, qv, A, b,
-                q_ref, v_new, F_own, work):
+def _build_step(
+    t,
+    dt_state,
+    q_nom,
+    q,
+    p,
+    J,
+    points,
+    pj,
+    radii,
+    obs_pos,
+    obs_vel,
+    goal_pos,
+    wrench,
+    F_adm,
+    F_tank,
+    v_a,
+    M,
+    D,
+    jl,
+    prm,
+    lay,
+    mode,
+    P,
+    qv,
+    A,
+    b,
+    q_ref,
+    v_new,
+    F_own,
+    work,
+):
     """One step's QP written into the assembler's arrays (see the module docstring).
 
     Inputs: the state's arrays; ``F_adm, F_tank`` (6,) used in modes 1, 2; ``v_a`` (6,) the
@@ -124,7 +178,7 @@ def _build_step(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel
     n = jl.shape[1]
     if work.shape[0] != 2 * n + 11:
         return BAD_STATE
-    a, F_rep, jv, out = work[:n], work[n:n + 3], work[n + 3:2 * n + 3], work[2 * n + 3:]
+    a, F_rep, jv, out = work[:n], work[n : n + 3], work[n + 3 : 2 * n + 3], work[2 * n + 3 :]
     dt = prm[0]
     # --- SafetyFilter.step's checks of q_dot_nominal, then _check_state (detect only)
     if q_nom.shape[0] != n:
@@ -133,10 +187,22 @@ def _build_step(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel
         if not math.isfinite(q_nom[i]):
             return BAD_NOMINAL
     k = points.shape[0]
-    if (q.shape[0] != n or J.shape[0] != 6 or J.shape[1] != n or p.shape[0] != 3 or k < 1
-            or points.shape[1] != 3 or pj.shape[0] != k or pj.shape[1] != 3 or pj.shape[2] != n
-            or radii.shape[0] != k or obs_pos.shape[0] != 3 or obs_vel.shape[0] != 3
-            or wrench.shape[0] != 6 or goal_pos.shape[0] != 3):
+    if (
+        q.shape[0] != n
+        or J.shape[0] != 6
+        or J.shape[1] != n
+        or p.shape[0] != 3
+        or k < 1
+        or points.shape[1] != 3
+        or pj.shape[0] != k
+        or pj.shape[1] != 3
+        or pj.shape[2] != n
+        or radii.shape[0] != k
+        or obs_pos.shape[0] != 3
+        or obs_vel.shape[0] != 3
+        or wrench.shape[0] != 6
+        or goal_pos.shape[0] != 3
+    ):
         return BAD_STATE
     if not abs(dt_state - dt) <= 1e-9 * dt:
         return BAD_STATE
@@ -201,8 +267,14 @@ def _build_step(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel
     for j in range(n):
         q_ref[j] = q_nom[j] + jv[j]
     # --- the objective weight W and the passivity coefficients a = dt J^T F_tank
-    W_raw = 1.0 + prm[11] * (F_adm[0] * F_adm[0] + F_adm[1] * F_adm[1] + F_adm[2] * F_adm[2]
-                             + F_adm[3] * F_adm[3] + F_adm[4] * F_adm[4] + F_adm[5] * F_adm[5])
+    W_raw = 1.0 + prm[11] * (
+        F_adm[0] * F_adm[0]
+        + F_adm[1] * F_adm[1]
+        + F_adm[2] * F_adm[2]
+        + F_adm[3] * F_adm[3]
+        + F_adm[4] * F_adm[4]
+        + F_adm[5] * F_adm[5]
+    )
     W = prm[12] if prm[12] < W_raw else W_raw
     for j in range(n):
         s = 0.0
@@ -341,7 +413,7 @@ def _finish_step(x, A, b, r, q_ref, q_nom, J, a, lb, ub, rows, sw, spans, pf, v_
     used (the Python path then finds the status).
     """
     prm, out = pf[:_N_FINISH], pf[_N_FINISH:]
-    soft_rows, hard_rows = rows[:sw.shape[0]], rows[sw.shape[0]:]
+    soft_rows, hard_rows = rows[: sw.shape[0]], rows[sw.shape[0] :]
     n = q_nom.shape[0]
     nx = A.shape[1]
     tol, W = prm[0], prm[8]
@@ -468,9 +540,20 @@ def _finish_step(x, A, b, r, q_ref, q_nom, J, a, lb, ub, rows, sw, spans, pf, v_
     return OK
 
 
-def pack_layout(n: int, nx: int, m2: int, n_slack: int, n_fam: int, rows, spans, goal: int,
-                passivity: int, flat_offsets: dict, daqp=None, table=None
-                ) -> tuple[np.ndarray, dict[str, int], int]:
+def pack_layout(
+    n: int,
+    nx: int,
+    m2: int,
+    n_slack: int,
+    n_fam: int,
+    rows,
+    spans,
+    goal: int,
+    passivity: int,
+    flat_offsets: dict,
+    daqp=None,
+    table=None,
+) -> tuple[np.ndarray, dict[str, int], int]:
     """``(ib, fp_offsets, fp_size)`` for the packed kernels: ``ib`` the int buffer (header,
     ``rows``, ``spans`` flattened, DAQP's row modes); the offsets in ``fp`` of ``prm_b``
     (:data:`BUILD_PARAMS`), ``pf`` (:data:`FINISH_PARAMS` then ``out``, 6 + ``n_fam``),
@@ -479,8 +562,16 @@ def pack_layout(n: int, nx: int, m2: int, n_slack: int, n_fam: int, rows, spans,
     table value), each on a 64-byte boundary. ``daqp``: ``(dflat_offsets, row_mode)`` of the
     ``DaqpBackend`` whose inputs :data:`MODE_DAQP` writes, or None; ``table``: ``(first row,
     count)`` of the table rows, or None."""
-    sizes = {"prm_b": _N_BUILD, "pf": _N_FINISH + 6 + n_fam, "limits": 3 * n,
-             "work": 2 * n + 11, "M": 6, "D": 6, "F": 12, "table": 3}
+    sizes = {
+        "prm_b": _N_BUILD,
+        "pf": _N_FINISH + 6 + n_fam,
+        "limits": 3 * n,
+        "work": 2 * n + 11,
+        "M": 6,
+        "D": 6,
+        "F": 12,
+        "table": 3,
+    }
     fo, end = {}, 0
     for name, size in sizes.items():
         fo[name] = end
@@ -489,25 +580,59 @@ def pack_layout(n: int, nx: int, m2: int, n_slack: int, n_fam: int, rows, spans,
     spans = np.asarray(spans, dtype=np.int64).reshape(-1)
     head = np.zeros(IB_HEADER, dtype=np.int64)
     head[[IB_N, IB_NX, IB_M2, IB_NS, IB_NFAM, IB_NROWS, IB_GOAL, IB_PAS]] = (
-        n, nx, m2, n_slack, n_fam, rows.size, goal, passivity)
+        n,
+        nx,
+        m2,
+        n_slack,
+        n_fam,
+        rows.size,
+        goal,
+        passivity,
+    )
     head[[IB_P, IB_Q, IB_A, IB_B, IB_R, IB_LB, IB_UB, IB_SW]] = [
-        flat_offsets[k] for k in ("P", "q", "_A", "_b", "_r", "lb", "ub", "slack_weights")]
+        flat_offsets[k] for k in ("P", "q", "_A", "_b", "_r", "lb", "ub", "slack_weights")
+    ]
     head[[IB_PRM_B, IB_PF, IB_LIM, IB_WORK, IB_M, IB_D, IB_F]] = [
-        fo[k] for k in ("prm_b", "pf", "limits", "work", "M", "D", "F")]
+        fo[k] for k in ("prm_b", "pf", "limits", "work", "M", "D", "F")
+    ]
     modes = np.zeros(0, dtype=np.int64)
     head[[IB_DG, IB_DBU, IB_DBL, IB_DPL, IB_DMODE]] = -1
     if daqp is not None:
         d_off, modes = daqp[0], np.asarray(daqp[1], dtype=np.int64)
-        head[[IB_DG, IB_DBU, IB_DBL, IB_DPL]] = [d_off[k] for k in ("G", "bupper", "blower",
-                                                                     "P_last")]
+        head[[IB_DG, IB_DBU, IB_DBL, IB_DPL]] = [
+            d_off[k] for k in ("G", "bupper", "blower", "P_last")
+        ]
         head[IB_DMODE] = IB_HEADER + rows.size + spans.size
-    head[[IB_TAB, IB_NTAB, IB_TABP]] = (-1, 0, fo["table"]) if table is None else (
-        table[0], table[1], fo["table"])
+    head[[IB_TAB, IB_NTAB, IB_TABP]] = (
+        (-1, 0, fo["table"]) if table is None else (table[0], table[1], fo["table"])
+    )
     return np.concatenate([head, rows, spans, modes]), fo, end
 
 
-def _build_packed(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos,
-                  wrench, v_a, flat, fp, ib, mode, q_ref, v_new, F_own, dflat):
+def _build_packed(
+    t,
+    dt_state,
+    q_nom,
+    q,
+    p,
+    J,
+    points,
+    pj,
+    radii,
+    obs_pos,
+    obs_vel,
+    goal_pos,
+    wrench,
+    v_a,
+    flat,
+    fp,
+    ib,
+    mode,
+    q_ref,
+    v_new,
+    F_own,
+    dflat,
+):
     """:func:`_build_step` with the filter's arrays taken from ``flat``, ``fp``, ``ib``
     (:func:`pack_layout`): ``M, D`` and (modes 1, 2) ``F_adm, F_tank`` from ``fp``; writes
     :func:`_finish_step`'s ``T`` and ``W`` (and in mode 0 ``dropout = 0``) into ``fp``. With
@@ -516,33 +641,62 @@ def _build_packed(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_v
     ``out[7]``."""
     n, nx, m2 = ib[IB_N], ib[IB_NX], ib[IB_M2]
     o = ib[IB_P]
-    P = flat[o:o + nx * nx].reshape((nx, nx))
+    P = flat[o : o + nx * nx].reshape((nx, nx))
     o = ib[IB_Q]
-    qv = flat[o:o + nx]
+    qv = flat[o : o + nx]
     o = ib[IB_A]
-    A = flat[o:o + m2 * nx].reshape((m2, nx))
+    A = flat[o : o + m2 * nx].reshape((m2, nx))
     o = ib[IB_B]
-    b = flat[o:o + m2]
+    b = flat[o : o + m2]
     o = ib[IB_PRM_B]
-    prm = fp[o:o + _N_BUILD]
+    prm = fp[o : o + _N_BUILD]
     o = ib[IB_LIM]
-    jl = fp[o:o + 3 * n].reshape((3, n))
+    jl = fp[o : o + 3 * n].reshape((3, n))
     o = ib[IB_WORK]
-    work = fp[o:o + 2 * n + 11]
+    work = fp[o : o + 2 * n + 11]
     o = ib[IB_M]
-    M = fp[o:o + 6]
+    M = fp[o : o + 6]
     o = ib[IB_D]
-    D = fp[o:o + 6]
+    D = fp[o : o + 6]
     o = ib[IB_F]
-    F_adm = fp[o:o + 6]
-    F_tank = fp[o + 6:o + 12]
+    F_adm = fp[o : o + 6]
+    F_tank = fp[o + 6 : o + 12]
     o = ib[IB_PF]  # _finish_step's T (and dropout: none with the state's own wrench)
     fp[o + 3] = prm[13]
     if mode & 3 == MODE_FULL:
         fp[o + 6] = 0.0
-    code = _build_step(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel,
-                       goal_pos, wrench, F_adm, F_tank, v_a, M, D, jl, prm,
-                       ib[IB_GOAL:IB_GOAL + 2], mode & 3, P, qv, A, b, q_ref, v_new, F_own, work)
+    code = _build_step(
+        t,
+        dt_state,
+        q_nom,
+        q,
+        p,
+        J,
+        points,
+        pj,
+        radii,
+        obs_pos,
+        obs_vel,
+        goal_pos,
+        wrench,
+        F_adm,
+        F_tank,
+        v_a,
+        M,
+        D,
+        jl,
+        prm,
+        ib[IB_GOAL : IB_GOAL + 2],
+        mode & 3,
+        P,
+        qv,
+        A,
+        b,
+        q_ref,
+        v_new,
+        F_own,
+        work,
+    )
     if code == OK:
         fp[ib[IB_PF] + 8] = work[2 * n + 3]  # W, for _finish_step
     if code == OK and mode & MODE_DAQP:
@@ -557,31 +711,54 @@ def _daqp_packed(flat, fp, ib, dflat):
     n, nx, m2 = ib[IB_N], ib[IB_NX], ib[IB_M2]
     m = m2 - 2 * nx
     o = ib[IB_P]
-    P = flat[o:o + nx * nx].reshape((nx, nx))
+    P = flat[o : o + nx * nx].reshape((nx, nx))
     o = ib[IB_A]
-    G = flat[o:o + m * nx].reshape((m, nx))
+    G = flat[o : o + m * nx].reshape((m, nx))
     o = ib[IB_B]
-    h = flat[o:o + m]
+    h = flat[o : o + m]
     o = ib[IB_LB]
-    lb = flat[o:o + nx]
+    lb = flat[o : o + nx]
     o = ib[IB_UB]
-    ub = flat[o:o + nx]
+    ub = flat[o : o + nx]
     o = ib[IB_DG]
-    Gs = dflat[o:o + m * nx].reshape((m, nx))
+    Gs = dflat[o : o + m * nx].reshape((m, nx))
     o = ib[IB_DBU]
-    bu = dflat[o:o + nx + m]
+    bu = dflat[o : o + nx + m]
     o = ib[IB_DBL]
-    bl = dflat[o:o + nx + m]
+    bl = dflat[o : o + nx + m]
     o = ib[IB_DPL]
-    P_last = dflat[o:o + nx * nx + 1]
+    P_last = dflat[o : o + nx * nx + 1]
     o = ib[IB_DMODE]
-    fp[ib[IB_WORK] + 2 * n + 10] = _daqp_inputs(G, h, lb, ub, ib[o:o + m], Gs, bu, bl, P,
-                                                 P_last)
+    fp[ib[IB_WORK] + 2 * n + 10] = _daqp_inputs(G, h, lb, ub, ib[o : o + m], Gs, bu, bl, P, P_last)
 
 
-def _build_packed_table(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel,
-                        goal_pos, wrench, v_a, flat, fp, ib, mode, q_ref, v_new, F_own, dflat,
-                        tp, tj, th):
+def _build_packed_table(
+    t,
+    dt_state,
+    q_nom,
+    q,
+    p,
+    J,
+    points,
+    pj,
+    radii,
+    obs_pos,
+    obs_vel,
+    goal_pos,
+    wrench,
+    v_a,
+    flat,
+    fp,
+    ib,
+    mode,
+    q_ref,
+    v_new,
+    F_own,
+    dflat,
+    tp,
+    tj,
+    th,
+):
     """:func:`_build_packed` with the table rows (``TableBarrier.write_rows``) of the record's
     ``table_points`` ``tp`` (c, 3), ``table_point_jacobians`` ``tj`` (c, 3, n) and
     ``table_height`` ``th``: rows ``ib[IB_TAB]`` on, ``G_i = -J_z,i``, ``h_i = alpha_table (z_i
@@ -590,8 +767,14 @@ def _build_packed_table(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos,
     has another shape than the layout's or is not finite (``SafetyFilter._check_table``: the
     Python path then raises or names the field)."""
     n, c, o = ib[IB_N], ib[IB_NTAB], ib[IB_TABP]
-    if (c < 1 or tp.shape[0] != c or tp.shape[1] != 3 or tj.shape[0] != c or tj.shape[1] != 3
-            or tj.shape[2] != n):
+    if (
+        c < 1
+        or tp.shape[0] != c
+        or tp.shape[1] != 3
+        or tj.shape[0] != c
+        or tj.shape[1] != 3
+        or tj.shape[2] != n
+    ):
         return BAD_STATE
     total = th
     for i in range(c):
@@ -601,8 +784,30 @@ def _build_packed_table(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos,
                 total += tj[i, d, j]
     if not math.isfinite(total):
         return BAD_STATE
-    code = _build_packed(t, dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel,
-                         goal_pos, wrench, v_a, flat, fp, ib, mode & 3, q_ref, v_new, F_own, dflat)
+    code = _build_packed(
+        t,
+        dt_state,
+        q_nom,
+        q,
+        p,
+        J,
+        points,
+        pj,
+        radii,
+        obs_pos,
+        obs_vel,
+        goal_pos,
+        wrench,
+        v_a,
+        flat,
+        fp,
+        ib,
+        mode & 3,
+        q_ref,
+        v_new,
+        F_own,
+        dflat,
+    )
     if code != OK:
         return code
     nx = ib[IB_NX]
@@ -640,26 +845,25 @@ def _finish_packed(x, flat, fp, ib, q_ref, q_nom, J, v_new, q_safe):
     n, nx, m2, ns = ib[IB_N], ib[IB_NX], ib[IB_M2], ib[IB_NS]
     n_fam, n_rows = ib[IB_NFAM], ib[IB_NROWS]
     o = ib[IB_A]
-    A = flat[o:o + m2 * nx].reshape((m2, nx))
+    A = flat[o : o + m2 * nx].reshape((m2, nx))
     o = ib[IB_B]
-    b = flat[o:o + m2]
+    b = flat[o : o + m2]
     o = ib[IB_R]
-    r = flat[o:o + m2]
+    r = flat[o : o + m2]
     o = ib[IB_LB]
-    lb = flat[o:o + nx]
+    lb = flat[o : o + nx]
     o = ib[IB_UB]
-    ub = flat[o:o + nx]
+    ub = flat[o : o + nx]
     o = ib[IB_SW]
-    sw = flat[o:o + ns]
+    sw = flat[o : o + ns]
     o = ib[IB_WORK]
-    a = fp[o:o + n]
+    a = fp[o : o + n]
     o = ib[IB_PF]
-    pf = fp[o:o + _N_FINISH + 6 + n_fam]
-    rows = ib[IB_HEADER:IB_HEADER + n_rows]
+    pf = fp[o : o + _N_FINISH + 6 + n_fam]
+    rows = ib[IB_HEADER : IB_HEADER + n_rows]
     o = IB_HEADER + n_rows
-    spans = ib[o:o + 2 * n_fam].reshape((n_fam, 2))
-    return _finish_step(x, A, b, r, q_ref, q_nom, J, a, lb, ub, rows, sw, spans, pf, v_new,
-                        q_safe)
+    spans = ib[o : o + 2 * n_fam].reshape((n_fam, 2))
+    return _finish_step(x, A, b, r, q_ref, q_nom, J, a, lb, ub, rows, sw, spans, pf, v_new, q_safe)
 
 
 def _daqp_inputs(G, h, lb, ub, mode, Gs, bu, bl, P, P_last):
@@ -815,8 +1019,7 @@ def _piqp_expand(xr, nr, cols, G, h, slack_col, x):
 _KERNELS = None
 
 
-def _barrier_minima(points, radii, obs_pos, q, scale, q_max, q_min, D_min, xi_s, p, goal_pos,
-                    xi_p):
+def _barrier_minima(points, radii, obs_pos, q, scale, q_max, q_min, D_min, xi_s, p, goal_pos, xi_p):
     """``(min h_obstacle, obstacle distance, min h_joint_limits, h_goal, finite)`` of a state:
     the arithmetic of ``filters.core._evaluate_scalar`` and ``SafetyFilter._h_goal`` (the same
     operations in the same order), for :meth:`filters.core.SafetyFilter.evaluate` (the
@@ -876,27 +1079,64 @@ def kernels():
         g["_nanmin"] = numba.njit(f8(f8, f8), inline="always", **jit)(_nanmin)
         g["_inverse_apply"] = numba.njit(b1(m2, v, f8, v), **jit)(_inverse_apply)
         g["_build_step"] = numba.njit(
-            i8(f8, f8, v, v, v, m2, m2, m3, v, v, v, v, v, v, v, v, v, v, m2, v, iv, i8,
-               m2, v, m2, v, v, v, v, v), inline="always", **jit)(_build_step)
-        g["_finish_step"] = numba.njit(i8(v, m2, v, v, v, v, m2, v, v, v, iv, v, im, v, v, v),
-                                       inline="always", **jit)(_finish_step)
-        daqp = g["_daqp_inputs"] = numba.njit(i8(m2, v, v, v, iv, m2, v, v, m2, v),
-                                              **jit)(_daqp_inputs)
-        g["_daqp_packed"] = numba.njit(t.none(v, v, iv, v), inline="always",
-                                       **jit)(_daqp_packed)
+            i8(
+                f8,
+                f8,
+                v,
+                v,
+                v,
+                m2,
+                m2,
+                m3,
+                v,
+                v,
+                v,
+                v,
+                v,
+                v,
+                v,
+                v,
+                v,
+                v,
+                m2,
+                v,
+                iv,
+                i8,
+                m2,
+                v,
+                m2,
+                v,
+                v,
+                v,
+                v,
+                v,
+            ),
+            inline="always",
+            **jit,
+        )(_build_step)
+        g["_finish_step"] = numba.njit(
+            i8(v, m2, v, v, v, v, m2, v, v, v, iv, v, im, v, v, v), inline="always", **jit
+        )(_finish_step)
+        daqp = g["_daqp_inputs"] = numba.njit(i8(m2, v, v, v, iv, m2, v, v, m2, v), **jit)(
+            _daqp_inputs
+        )
+        g["_daqp_packed"] = numba.njit(t.none(v, v, iv, v), inline="always", **jit)(_daqp_packed)
         sig = i8(f8, f8, v, v, v, m2, m2, m3, v, v, v, v, v, v, v, v, iv, i8, v, v, v, v)
         build = numba.njit(sig, **jit)(_build_packed)
         # _build_packed_table calls _build_packed inlined (without DAQP: after its rows)
         g["_build_packed"] = numba.njit(sig, inline="always", **jit)(_build_packed)
         build_table = numba.njit(
-            i8(f8, f8, v, v, v, m2, m2, m3, v, v, v, v, v, v, v, v, iv, i8, v, v, v, v, m2, m3,
-               f8), **jit)(_build_packed_table)
+            i8(f8, f8, v, v, v, m2, m2, m3, v, v, v, v, v, v, v, v, iv, i8, v, v, v, v, m2, m3, f8),
+            **jit,
+        )(_build_packed_table)
         table_min = numba.njit(f8(m2, f8, f8), **jit)(_table_minimum)
         finish = numba.njit(i8(v, v, v, iv, v, v, m2, v, v), **jit)(_finish_packed)
-        reduce = numba.njit(t.UniTuple(i8, 2)(m2, v, m2, v, v, v, iv, v, v, v, v, v, v, iv, iv),
-                            **jit)(_piqp_reduce)
+        reduce = numba.njit(
+            t.UniTuple(i8, 2)(m2, v, m2, v, v, v, iv, v, v, v, v, v, v, iv, iv), **jit
+        )(_piqp_reduce)
         expand = numba.njit(t.none(v, i8, iv, m2, v, iv, v), **jit)(_piqp_expand)
-        minima = numba.njit(t.Tuple((f8, f8, f8, f8, b1))(m2, v, v, v, v, v, v, f8, f8, v, v, f8),
-                            **jit)(_barrier_minima)
+        minima = numba.njit(
+            t.Tuple((f8, f8, f8, f8, b1))(m2, v, v, v, v, v, v, f8, f8, v, v, f8), **jit
+        )(_barrier_minima)
         _KERNELS = (build, finish, daqp, reduce, expand, minima, build_table, table_min)
     return _KERNELS

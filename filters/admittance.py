@@ -169,8 +169,16 @@ class PiecewiseConstantGains(GainSchedule):
 class VariableAdmittance:
     """State ``v_a`` (6,) [m/s; rad/s] of the admittance and its integration (module docstring)."""
 
-    def __init__(self, M, D, K_rep: float, D_star: float, schedule: GainSchedule | None = None,
-                 dls_threshold: float = 0.05, dls_damping: float = 0.05):
+    def __init__(
+        self,
+        M,
+        D,
+        K_rep: float,
+        D_star: float,
+        schedule: GainSchedule | None = None,
+        dls_threshold: float = 0.05,
+        dls_damping: float = 0.05,
+    ):
         self.M = np.asarray(M, dtype=float).reshape(6)
         self.D = np.asarray(D, dtype=float).reshape(6)
         self.K_rep = float(K_rep)
@@ -196,8 +204,9 @@ class VariableAdmittance:
         M, D = self.schedule(t)
         return np.asarray(M, dtype=float), np.asarray(D, dtype=float)
 
-    def integrate(self, t: float, dt: float, F_e: np.ndarray, p: np.ndarray,
-                  p_obs: np.ndarray) -> np.ndarray:
+    def integrate(
+        self, t: float, dt: float, F_e: np.ndarray, p: np.ndarray, p_obs: np.ndarray
+    ) -> np.ndarray:
         """One semi-implicit step with the (finite) wrench ``F_e`` (6,); returns the new ``v_a``."""
         M, D = self.gains(t)
         F_rep = _repulsive(p, p_obs, self.K_rep, self.D_star) if self.K_rep > 0.0 else None

@@ -169,8 +169,8 @@ class TableBarrier(Barrier):
 class JointLimitBarrier(Barrier):
     """Joint limits, one row per joint (dh/dt = 0)::
 
-        h_i = xi_l (q+_i - q_i)(q_i - q-_i) / (q+_i - q-_i)
-        dh_i/dq_i = xi_l (q+_i + q-_i - 2 q_i) / (q+_i - q-_i)      (dh/dq diagonal)
+    h_i = xi_l (q+_i - q_i)(q_i - q-_i) / (q+_i - q-_i)
+    dh_i/dq_i = xi_l (q+_i + q-_i - 2 q_i) / (q+_i - q-_i)      (dh/dq diagonal)
     """
 
     name = "joint_limits"
@@ -199,8 +199,8 @@ class JointLimitBarrier(Barrier):
         if G_out is not self._G_cache:  # the assembler passes the same views every step
             self._G_cache = G_out
             self._G_diag = np.lib.stride_tricks.as_strided(
-                G_out, shape=(self._diag.shape[0],), strides=(sum(G_out.strides),),
-                writeable=True)
+                G_out, shape=(self._diag.shape[0],), strides=(sum(G_out.strides),), writeable=True
+            )
         gd = self._G_diag
         np.multiply(q, 2.0, out=gd)
         gd -= self.q_max
@@ -224,7 +224,7 @@ class JointLimitBarrier(Barrier):
 class GoalBarrier(Barrier):
     """Goal position task (a task, not a safety row; h <= 0, the row pulls it up to 0)::
 
-        h = -xi_p ||p - p_goal||^2,     dh/dq = -2 xi_p (p - p_goal)^T J[:3],     dh/dt = 0
+    h = -xi_p ||p - p_goal||^2,     dh/dq = -2 xi_p (p - p_goal)^T J[:3],     dh/dt = 0
     """
 
     name = "goal"

@@ -27,8 +27,14 @@ __all__ = [
 #: UR10e joint speed limits [rad/s]: 120 deg/s for pan and lift, 180 deg/s for the other four.
 UR10E_QD_MAX: tuple[float, ...] = tuple(math.radians(v) for v in (120, 120, 180, 180, 180, 180))
 #: UR10e joint position limits [rad]: +-2 pi, the elbow's usable range +-pi.
-UR10E_Q_MAX: tuple[float, ...] = (2 * math.pi, 2 * math.pi, math.pi, 2 * math.pi, 2 * math.pi,
-                                  2 * math.pi)
+UR10E_Q_MAX: tuple[float, ...] = (
+    2 * math.pi,
+    2 * math.pi,
+    math.pi,
+    2 * math.pi,
+    2 * math.pi,
+    2 * math.pi,
+)
 UR10E_Q_MIN: tuple[float, ...] = tuple(-v for v in UR10E_Q_MAX)
 
 _VECTOR_FIELDS = ("M", "D", "q_min", "q_max", "qd_max", "qdd_max")
@@ -174,21 +180,49 @@ class FilterConfig:
 
         def positive(name: str) -> None:
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0 \
-                    or not math.isfinite(v):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int | float)
+                or not v > 0
+                or not math.isfinite(v)
+            ):
                 raise _err(name, v, "must be a finite number > 0")
 
         def nonneg(name: str) -> None:
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0 \
-                    or not math.isfinite(v):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int | float)
+                or not v >= 0
+                or not math.isfinite(v)
+            ):
                 raise _err(name, v, "must be a finite number >= 0")
 
-        for name in ("dt", "xi_s", "xi_l", "xi_p", "alpha_obstacle", "alpha_joint_limits",
-                     "alpha_goal", "alpha_table", "D_star", "eps", "residual_tol", "W_max"):
+        for name in (
+            "dt",
+            "xi_s",
+            "xi_l",
+            "xi_p",
+            "alpha_obstacle",
+            "alpha_joint_limits",
+            "alpha_goal",
+            "alpha_table",
+            "D_star",
+            "eps",
+            "residual_tol",
+            "W_max",
+        ):
             positive(name)
-        for name in ("D_min", "D_margin", "q_margin", "K_rep", "kappa", "dls_threshold",
-                     "dls_damping", "intervention_tol"):
+        for name in (
+            "D_min",
+            "D_margin",
+            "q_margin",
+            "K_rep",
+            "kappa",
+            "dls_threshold",
+            "dls_damping",
+            "intervention_tol",
+        ):
             nonneg(name)
         for name in ("T0", "T_max"):
             v = getattr(self, name)
@@ -197,17 +231,25 @@ class FilterConfig:
         if self.W_max < 1.0:
             raise _err("W_max", self.W_max, "must be >= 1 (W = 1 in free motion)")
         if self.T0 < self.eps:
-            raise _err("T0", self.T0,
-                       f"must be >= eps = {self.eps} (the tank starts above its floor)")
+            raise _err(
+                "T0", self.T0, f"must be >= eps = {self.eps} (the tank starts above its floor)"
+            )
         if self.T_max < self.T0:
             raise _err("T_max", self.T_max, f"must be >= T0 = {self.T0}")
         if self.D_star <= self.D_min + self.D_margin:
-            raise _err("D_star", self.D_star, f"must be > D_min + D_margin = "
-                       f"{self.D_min + self.D_margin} (paper: D* > D_min)")
+            raise _err(
+                "D_star",
+                self.D_star,
+                f"must be > D_min + D_margin = {self.D_min + self.D_margin} (paper: D* > D_min)",
+            )
         if self.table_margin is not None:
             nonneg("table_margin")
-        for name in ("slack_weight_obstacle", "slack_weight_joint_limits", "slack_weight_goal",
-                     "slack_weight_table"):
+        for name in (
+            "slack_weight_obstacle",
+            "slack_weight_joint_limits",
+            "slack_weight_goal",
+            "slack_weight_table",
+        ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or math.isnan(v) or not v > 0:
                 raise _err(name, v, "must be > 0 (math.inf makes the rows hard)")
@@ -229,10 +271,12 @@ class FilterConfig:
                 raise _err(name, getattr(self, name), "entries must be > 0")
         if not all(lo < hi for lo, hi in zip(self.q_min, self.q_max, strict=True)):
             raise _err("q_min", self.q_min, f"must be below q_max = {self.q_max} entrywise")
-        if not all(hi - lo > 2.0 * self.q_margin
-                   for lo, hi in zip(self.q_min, self.q_max, strict=True)):
-            raise _err("q_margin", self.q_margin,
-                       "must be below half of every joint's range q_max - q_min")
+        if not all(
+            hi - lo > 2.0 * self.q_margin for lo, hi in zip(self.q_min, self.q_max, strict=True)
+        ):
+            raise _err(
+                "q_margin", self.q_margin, "must be below half of every joint's range q_max - q_min"
+            )
         for name in ("M", "D"):
             if len(getattr(self, name)) != 6:
                 raise _err(name, getattr(self, name), "must have 6 entries (xyz, rotation xyz)")
@@ -248,19 +292,26 @@ class FilterConfig:
                 M0 = np.asarray(M0, dtype=float)
                 D0 = np.asarray(D0, dtype=float)
             except Exception as exc:  # noqa: BLE001 - any failure is a config error here
-                raise _err("gain_schedule", self.gain_schedule,
-                           f"calling it at t = 0 failed: {exc}") from exc
+                raise _err(
+                    "gain_schedule", self.gain_schedule, f"calling it at t = 0 failed: {exc}"
+                ) from exc
             if M0.shape != (6,) or D0.shape != (6,) or not (M0 > 0).all() or not (D0 >= 0).all():
-                raise _err("gain_schedule", self.gain_schedule,
-                           "must return (M, D), two (6,) arrays with M > 0 and D >= 0")
+                raise _err(
+                    "gain_schedule",
+                    self.gain_schedule,
+                    "must return (M, D), two (6,) arrays with M > 0 and D >= 0",
+                )
         from .qp import available_backends, check_solver_options
 
         if not isinstance(self.solver, str) or self.solver not in available_backends():
             raise _err("solver", self.solver, f"unknown solver; available: {available_backends()}")
         bad = check_solver_options(self.solver, self.solver_options)
         if bad:
-            raise _err("solver_options", self.solver_options,
-                       f"unknown option(s) {bad} for solver {self.solver!r}")
+            raise _err(
+                "solver_options",
+                self.solver_options,
+                f"unknown option(s) {bad} for solver {self.solver!r}",
+            )
 
     # ------------------------------------------------------------------ helpers
     @property

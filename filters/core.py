@@ -75,16 +75,33 @@ _LAZY_FIELDS = frozenset(("cbf", "violation", "cost", "obstacle_distance"))
 #: FilterReport fields a fast-path report (SafetyFilter._step_fast) fills in on first access,
 #: from the tuple ``_rest`` (in this order; ``extras`` then starts empty): the wrapper's info
 #: reads none of them. Fields with a class-level default cannot be lazy (no __getattr__ call).
-_REST_FIELDS = ("q_dot_safe", "v_a", "tank_energy", "tank_energy_before", "tank_flow",
-                "max_residual", "objective", "W", "wrench")
+_REST_FIELDS = (
+    "q_dot_safe",
+    "v_a",
+    "tank_energy",
+    "tank_energy_before",
+    "tank_flow",
+    "max_residual",
+    "objective",
+    "W",
+    "wrench",
+)
 _REST_LAZY = frozenset((*_REST_FIELDS, "extras"))
 
 _KERNELS = None  # filters._kernels.kernels(), loaded by the first SafetyFilter
 
 _NO_DAQP = np.zeros(0)  # _build_packed's DAQP buffer when the backend is not DAQP
 
-_STATE_FIELDS = ("q", "p", "J", "points", "point_jacobians", "point_radii", "obstacle_pos",
-                 "obstacle_vel")
+_STATE_FIELDS = (
+    "q",
+    "p",
+    "J",
+    "points",
+    "point_jacobians",
+    "point_radii",
+    "obstacle_pos",
+    "obstacle_vel",
+)
 
 
 @dataclass
@@ -190,28 +207,42 @@ class SafetyFilter:
         self.config = cfg
         self.n = cfg.n_joints
         self.tank = EnergyTank(cfg.T0, cfg.eps, cfg.T_max, enforce=cfg.use_tank)
-        self.admittance = VariableAdmittance(cfg.M, cfg.D, cfg.K_rep, cfg.D_star,
-                                             cfg.gain_schedule, cfg.dls_threshold,
-                                             cfg.dls_damping)
+        self.admittance = VariableAdmittance(
+            cfg.M,
+            cfg.D,
+            cfg.K_rep,
+            cfg.D_star,
+            cfg.gain_schedule,
+            cfg.dls_threshold,
+            cfg.dls_damping,
+        )
         self.barriers = {
             # the barrier keeps D_min + D_margin; violations are counted at D_min (_summary)
             "obstacle": ObstacleBarrier(cfg.xi_s, cfg.D_min + cfg.D_margin, cfg.alpha_obstacle),
             # likewise the joint limits' keeps q_margin inside [q_min, q_max] (_outside_limits)
-            "joint_limits": JointLimitBarrier(np.add(cfg.q_min, cfg.q_margin),
-                                              np.subtract(cfg.q_max, cfg.q_margin), cfg.xi_l,
-                                              cfg.alpha_joint_limits),
+            "joint_limits": JointLimitBarrier(
+                np.add(cfg.q_min, cfg.q_margin),
+                np.subtract(cfg.q_max, cfg.q_margin),
+                cfg.xi_l,
+                cfg.alpha_joint_limits,
+            ),
             "goal": GoalBarrier(cfg.xi_p, cfg.alpha_goal),
         }
-        self._slack_weights = {"obstacle": cfg.slack_weight_obstacle,
-                               "joint_limits": cfg.slack_weight_joint_limits,
-                               "goal": cfg.slack_weight_goal}
+        self._slack_weights = {
+            "obstacle": cfg.slack_weight_obstacle,
+            "joint_limits": cfg.slack_weight_joint_limits,
+            "goal": cfg.slack_weight_goal,
+        }
         if cfg.table_margin is not None:  # the links off the table
             self.barriers["table"] = TableBarrier(cfg.table_margin, cfg.alpha_table)
             self._slack_weights["table"] = cfg.slack_weight_table
         self._qd_max = np.asarray(cfg.qd_max, dtype=float)
         # with a joint-limit margin the barrier's h < 0 no longer marks a violation: the limits
-        self._q_limits = (None if cfg.q_margin == 0.0
-                          else (tuple(map(float, cfg.q_min)), tuple(map(float, cfg.q_max))))
+        self._q_limits = (
+            None
+            if cfg.q_margin == 0.0
+            else (tuple(map(float, cfg.q_min)), tuple(map(float, cfg.q_max)))
+        )
         self._qdd_dt = None if cfg.qdd_max is None else np.asarray(cfg.qdd_max) * cfg.dt
         self.backend = make_backend(cfg.solver, cfg.solver_options)
         self._assembler: QPAssembler | None = None
@@ -267,8 +298,9 @@ class SafetyFilter:
         if k != self._k or c != self._c or self._assembler is None:
             cfg = self.config
             hard = {name: math.isinf(w) for name, w in self._slack_weights.items()}
-            layout = QPLayout.build(self.n, k, goal=cfg.goal_task, passivity=cfg.use_tank,
-                                    hard=hard, table=c)
+            layout = QPLayout.build(
+                self.n, k, goal=cfg.goal_task, passivity=cfg.use_tank, hard=hard, table=c
+            )
             self._assembler = QPAssembler(layout, self._slack_weights)
             self._k, self._c = k, c
         return self._assembler
@@ -279,16 +311,25 @@ class SafetyFilter:
         J = state.J
         points = state.points
         k = points.shape[0] if getattr(points, "ndim", 0) == 2 else -1
-        if (state.q.shape != (n,) or J.shape != (6, n) or state.p.shape != (3,)
-                or k < 1 or points.shape != (k, 3) or state.point_jacobians.shape != (k, 3, n)
-                or state.point_radii.shape != (k,) or state.obstacle_pos.shape != (3,)
-                or state.obstacle_vel.shape != (3,) or state.wrench.shape != (6,)):
+        if (
+            state.q.shape != (n,)
+            or J.shape != (6, n)
+            or state.p.shape != (3,)
+            or k < 1
+            or points.shape != (k, 3)
+            or state.point_jacobians.shape != (k, 3, n)
+            or state.point_radii.shape != (k,)
+            or state.obstacle_pos.shape != (3,)
+            or state.obstacle_vel.shape != (3,)
+            or state.wrench.shape != (6,)
+        ):
             raise FilterInputError(
                 "state record has wrong shapes: expected q (n,), J (6, n), p (3,), points (k, 3) "
                 "with k >= 1, point_jacobians (k, 3, n), point_radii (k,), obstacle_pos (3,), "
                 f"obstacle_vel (3,), wrench (6,) with n = {n}; got q {np.shape(state.q)}, "
                 f"J {np.shape(J)}, points {np.shape(points)}, point_jacobians "
-                f"{np.shape(state.point_jacobians)}, wrench {np.shape(state.wrench)}")
+                f"{np.shape(state.point_jacobians)}, wrench {np.shape(state.wrench)}"
+            )
         dt = self.config.dt
         if not abs(float(state.dt) - dt) <= 1e-9 * dt:
             raise FilterInputError(f"state.dt = {state.dt!r} differs from FilterConfig.dt = {dt!r}")
@@ -297,17 +338,30 @@ class SafetyFilter:
         buf = self._finite_buf
         if buf is None or buf.shape[0] != size:
             buf = self._finite_buf = np.empty(size)
-        np.concatenate((state.q, state.p, J.ravel(), points.ravel(),
-                        state.point_jacobians.ravel(), state.point_radii, state.obstacle_pos,
-                        state.obstacle_vel), out=buf)
+        np.concatenate(
+            (
+                state.q,
+                state.p,
+                J.ravel(),
+                points.ravel(),
+                state.point_jacobians.ravel(),
+                state.point_radii,
+                state.obstacle_pos,
+                state.obstacle_vel,
+            ),
+            out=buf,
+        )
         total = _add_reduce(buf)
         if not math.isfinite(total):
             for name in _STATE_FIELDS:
                 if not np.isfinite(getattr(state, name)).all():
                     return name
             return "state"  # finite entries whose sum overflows: not a usable state either
-        if self.config.goal_task and not math.isfinite(sum(state.goal_pos.tolist())) \
-                and not np.isfinite(state.goal_pos).all():
+        if (
+            self.config.goal_task
+            and not math.isfinite(sum(state.goal_pos.tolist()))
+            and not np.isfinite(state.goal_pos).all()
+        ):
             return "goal_pos"
         if "table" in self.barriers:
             return self._check_table(state)
@@ -322,13 +376,15 @@ class SafetyFilter:
             raise FilterInputError(
                 "the table barrier (FilterConfig.table_margin) needs the record's table_points "
                 "and table_point_jacobians (CollabUR10eEnv.robot_state(table_points=True)); "
-                "got None")
+                "got None"
+            )
         c = tp.shape[0] if getattr(tp, "ndim", 0) == 2 else -1
         if c < 1 or tp.shape != (c, 3) or np.shape(tj) != (c, 3, self.n):
             raise FilterInputError(
                 f"state record has wrong table shapes: expected table_points (c, 3) with c >= 1 "
                 f"and table_point_jacobians (c, 3, {self.n}); got {np.shape(tp)} and "
-                f"{np.shape(tj)}")
+                f"{np.shape(tj)}"
+            )
         for name in ("table_points", "table_point_jacobians", "table_height"):
             if not np.isfinite(getattr(state, name)).all():
                 return name
@@ -371,8 +427,12 @@ class SafetyFilter:
         """The smallest table barrier value of a record (NaN if one is not finite)."""
         table = self.barriers["table"]
         fields = _table_fields(state)
-        if (fields is not None and type(table) is TableBarrier and fields[0].shape[1] == 3
-                and fields[1].shape == (fields[0].shape[0], 3, self.n)):
+        if (
+            fields is not None
+            and type(table) is TableBarrier
+            and fields[0].shape[1] == 3
+            and fields[1].shape == (fields[0].shape[0], 3, self.n)
+        ):
             # the common case compiled (_kernels._table_minimum: the same arithmetic); arrays of
             # another type or layout, or anything _check_table refuses: the numpy code below
             try:
@@ -393,16 +453,41 @@ class SafetyFilter:
             cfg = self.config
             try:
                 h_obs, dist, h_jl, h_goal, finite = _KERNELS[5](
-                    state.points, state.point_radii, state.obstacle_pos, state.q, jl._scale,
-                    jl.q_max, jl.q_min, obstacle.D_min, obstacle.xi_s, state.p, state.goal_pos,
-                    cfg.xi_p)
+                    state.points,
+                    state.point_radii,
+                    state.obstacle_pos,
+                    state.q,
+                    jl._scale,
+                    jl.q_max,
+                    jl.q_min,
+                    obstacle.D_min,
+                    obstacle.xi_s,
+                    state.p,
+                    state.goal_pos,
+                    cfg.xi_p,
+                )
             except TypeError:  # no such compiled signature
                 finite = False
             if finite:
-                return _summary_dicts(cfg, dist, h_obs, h_jl, h_goal, self.tank.energy,
-                                      state.obstacle_radius, self._outside_limits(state.q))
-            out = _evaluate_scalar(cfg, obstacle, jl, state, self._h_goal(state),
-                                   self.tank.energy, self._outside_limits(state.q))
+                return _summary_dicts(
+                    cfg,
+                    dist,
+                    h_obs,
+                    h_jl,
+                    h_goal,
+                    self.tank.energy,
+                    state.obstacle_radius,
+                    self._outside_limits(state.q),
+                )
+            out = _evaluate_scalar(
+                cfg,
+                obstacle,
+                jl,
+                state,
+                self._h_goal(state),
+                self.tank.energy,
+                self._outside_limits(state.q),
+            )
             if out is not None:
                 return out
         sq = None
@@ -422,17 +507,24 @@ class SafetyFilter:
 
     def _summarise(self, state, h_obs, h_jl, h_goal, T, sq=None):
         """``sq``: the squared distances ``||c_i - p_obs||^2`` if known (else from ``h_obs``)."""
-        return _summary(self.config, state.point_radii, state.obstacle_radius, h_obs, h_jl,
-                        h_goal, T, sq, self._outside_limits(state.q))
+        return _summary(
+            self.config,
+            state.point_radii,
+            state.obstacle_radius,
+            h_obs,
+            h_jl,
+            h_goal,
+            T,
+            sq,
+            self._outside_limits(state.q),
+        )
 
     def _outside_limits(self, q) -> bool | None:
         """Whether a joint is outside ``[q_min, q_max]``, with a joint-limit margin (the
         barrier's ``h < 0`` then marks the margin, not the limit); None without one."""
         if self._q_limits is None:
             return None
-        return any(not lo <= v <= hi for v, lo, hi in zip(q.tolist(), *self._q_limits,
-                                                         strict=True))
-
+        return any(not lo <= v <= hi for v, lo, hi in zip(q.tolist(), *self._q_limits, strict=True))
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds on ``q_dot`` for the next step: speed limits, intersected with the acceleration
@@ -445,8 +537,9 @@ class SafetyFilter:
             ub = np.minimum(ub, np.maximum(prev + self._qdd_dt, 0.0))
         return lb, ub
 
-    def build(self, state, q_dot_ref: np.ndarray, W: float, a: np.ndarray | None = None
-              ) -> tuple[qpsolvers.Problem, dict[str, np.ndarray]]:
+    def build(
+        self, state, q_dot_ref: np.ndarray, W: float, a: np.ndarray | None = None
+    ) -> tuple[qpsolvers.Problem, dict[str, np.ndarray]]:
         """Write this step's QP into the preallocated arrays; returns the live problem and the
         barrier values ``{name: h}`` of the rows. ``a = dt J^T F_e`` for the passivity row."""
         c = state.table_points.shape[0] if "table" in self.barriers else 0
@@ -481,9 +574,12 @@ class SafetyFilter:
         q_nom = np.asarray(q_dot_nominal, dtype=float)
         b = self.barriers
         n_b = len(b)
-        if (type(b["obstacle"]) is ObstacleBarrier and type(b["joint_limits"]) is JointLimitBarrier
-                and type(b["goal"]) is GoalBarrier
-                and (n_b == 3 or (n_b == 4 and type(b.get("table")) is TableBarrier))):
+        if (
+            type(b["obstacle"]) is ObstacleBarrier
+            and type(b["joint_limits"]) is JointLimitBarrier
+            and type(b["goal"]) is GoalBarrier
+            and (n_b == 3 or (n_b == 4 and type(b.get("table")) is TableBarrier))
+        ):
             q_safe = self._step_fast(state, q_nom, t_start, n_b == 4)
             if q_safe is not None:
                 return q_safe
@@ -501,8 +597,9 @@ class SafetyFilter:
         bad_field = self._check_state(state)
         T_before = self.tank.energy
         if bad_field is not None:
-            return self._fallback_step(state, q_nom, T_before, f"non_finite_state: {bad_field}",
-                                       t_start)
+            return self._fallback_step(
+                state, q_nom, T_before, f"non_finite_state: {bad_field}", t_start
+            )
 
         J = state.J
         dt = cfg.dt
@@ -519,16 +616,51 @@ class SafetyFilter:
         x, solver_status = self.backend.solve(problem)
         self.last_solve_time_s = time.perf_counter() - t_solve
         h_goal = float(values["goal"][0]) if "goal" in values else self._h_goal(state)
-        summary = (_summary, cfg, state.point_radii.copy(), float(state.obstacle_radius),
-                   values["obstacle"], values["joint_limits"], h_goal, T_before,
-                   getattr(self.barriers["obstacle"], "last_sq", None),
-                   self._outside_limits(state.q),
-                   float(_min_reduce(values["table"])) if "table" in values else None)
-        return self._finish(state, x, solver_status, q_nom, q_ref, W, W_raw, a, F_tank, dropout,
-                            T_before, summary, t_start)
+        summary = (
+            _summary,
+            cfg,
+            state.point_radii.copy(),
+            float(state.obstacle_radius),
+            values["obstacle"],
+            values["joint_limits"],
+            h_goal,
+            T_before,
+            getattr(self.barriers["obstacle"], "last_sq", None),
+            self._outside_limits(state.q),
+            float(_min_reduce(values["table"])) if "table" in values else None,
+        )
+        return self._finish(
+            state,
+            x,
+            solver_status,
+            q_nom,
+            q_ref,
+            W,
+            W_raw,
+            a,
+            F_tank,
+            dropout,
+            T_before,
+            summary,
+            t_start,
+        )
 
-    def _finish(self, state, x, solver_status, q_nom, q_ref, W, W_raw, a, F_tank, dropout,
-                T_before, summary, t_start) -> np.ndarray:
+    def _finish(
+        self,
+        state,
+        x,
+        solver_status,
+        q_nom,
+        q_ref,
+        W,
+        W_raw,
+        a,
+        F_tank,
+        dropout,
+        T_before,
+        summary,
+        t_start,
+    ) -> np.ndarray:
         """The step after the solve: check the answer, the command (or the fallback), the
         anti-wind-up, the tank, the report. ``summary``: the report's lazy summary, a function
         and its arguments."""
@@ -583,14 +715,32 @@ class SafetyFilter:
         # the report without its summary fields, computed on first access (FilterReport)
         report = FilterReport.__new__(FilterReport)
         report.__dict__.update(
-            q_dot_nominal=q_nom, q_dot_ref=q_ref, q_dot_safe=q_safe, v_a=self.admittance.v_a,
-            tank_energy=self.tank.energy, tank_energy_before=T_before, tank_flow=flow,
-            slack=slack, qp_status=status, fallback=fallback, max_residual=max_res,
-            objective=objective, W=W, correction_norm=correction,
-            intervened=correction > cfg.intervention_tol, passivity_active=passivity_active,
-            wrench=F_tank, wrench_dropout=dropout, solve_time_s=self.last_solve_time_s,
-            step_time_s=0.0, n_qp_failures=self.n_qp_failures, wrench_stale=self._wrench_stale,
-            wrench_overload=W_raw > cfg.W_max, extras={}, _summary_args=summary)
+            q_dot_nominal=q_nom,
+            q_dot_ref=q_ref,
+            q_dot_safe=q_safe,
+            v_a=self.admittance.v_a,
+            tank_energy=self.tank.energy,
+            tank_energy_before=T_before,
+            tank_flow=flow,
+            slack=slack,
+            qp_status=status,
+            fallback=fallback,
+            max_residual=max_res,
+            objective=objective,
+            W=W,
+            correction_norm=correction,
+            intervened=correction > cfg.intervention_tol,
+            passivity_active=passivity_active,
+            wrench=F_tank,
+            wrench_dropout=dropout,
+            solve_time_s=self.last_solve_time_s,
+            step_time_s=0.0,
+            n_qp_failures=self.n_qp_failures,
+            wrench_stale=self._wrench_stale,
+            wrench_overload=W_raw > cfg.W_max,
+            extras={},
+            _summary_args=summary,
+        )
         self.last_report = report
         report.step_time_s = time.perf_counter() - t_start
         return q_safe.copy()
@@ -619,30 +769,58 @@ class SafetyFilter:
             if name == "table":
                 table = (rows.start, rows.stop - rows.start)
         ib, off, size = _kernels.pack_layout(
-            n, L.nx, asm._A.shape[0], asm.slack_weights.shape[0], len(spans),
-            asm._soft_row_list + asm._hard_row_list, spans,
-            -1 if L.goal is None else L.goal.start, -1 if L.passivity is None else L.passivity,
-            asm.flat_offsets, None if daqp is None else (daqp[1].dflat_offsets,
-                                                          daqp[1]._row_mode), table)
+            n,
+            L.nx,
+            asm._A.shape[0],
+            asm.slack_weights.shape[0],
+            len(spans),
+            asm._soft_row_list + asm._hard_row_list,
+            spans,
+            -1 if L.goal is None else L.goal.start,
+            -1 if L.passivity is None else L.passivity,
+            asm.flat_offsets,
+            None if daqp is None else (daqp[1].dflat_offsets, daqp[1]._row_mode),
+            table,
+        )
         fp = np.zeros(size)
         if self._qdd_dt is None and not asm.bounds_written:  # constant: written once, now
             asm.set_bounds(*self.bounds())
 
         def view(name, length):
-            return fp[off[name]: off[name] + length]
+            return fp[off[name] : off[name] + length]
 
-        values = {"dt": cfg.dt, "xi_s": obs.xi_s, "D_min": obs.D_min, "alpha_obstacle": obs.alpha,
-                  "alpha_joint_limits": jl.alpha, "xi_p": goal.xi_p, "alpha_goal": goal.alpha,
-                  "K_rep": adm.K_rep, "D_star": adm.D_star, "dls_threshold": adm.dls_threshold,
-                  "dls_damping": adm.dls_damping, "kappa": cfg.kappa, "W_max": cfg.W_max,
-                  "T": math.nan, "eps": self.tank.eps, "goal_task": float(cfg.goal_task),
-                  "stale_detection": float(cfg.wrench_stale_steps != 0)}
+        values = {
+            "dt": cfg.dt,
+            "xi_s": obs.xi_s,
+            "D_min": obs.D_min,
+            "alpha_obstacle": obs.alpha,
+            "alpha_joint_limits": jl.alpha,
+            "xi_p": goal.xi_p,
+            "alpha_goal": goal.alpha,
+            "K_rep": adm.K_rep,
+            "D_star": adm.D_star,
+            "dls_threshold": adm.dls_threshold,
+            "dls_damping": adm.dls_damping,
+            "kappa": cfg.kappa,
+            "W_max": cfg.W_max,
+            "T": math.nan,
+            "eps": self.tank.eps,
+            "goal_task": float(cfg.goal_task),
+            "stale_detection": float(cfg.wrench_stale_steps != 0),
+        }
         prm_build = view("prm_b", len(_kernels.BUILD_PARAMS))
         prm_build[:] = [values[k] for k in _kernels.BUILD_PARAMS]
-        values = {"residual_tol": cfg.residual_tol, "use_tank": float(cfg.use_tank),
-                  "eps": cfg.eps, "T": math.nan, "T_max": self.tank.T_max,
-                  "anti_windup": float(cfg.anti_windup), "dropout": 0.0,
-                  "slack_weight_sum": asm.slack_weight_sum, "W": math.nan}
+        values = {
+            "residual_tol": cfg.residual_tol,
+            "use_tank": float(cfg.use_tank),
+            "eps": cfg.eps,
+            "T": math.nan,
+            "T_max": self.tank.T_max,
+            "anti_windup": float(cfg.anti_windup),
+            "dropout": 0.0,
+            "slack_weight_sum": asm.slack_weight_sum,
+            "W": math.nan,
+        }
         n_prm = len(_kernels.FINISH_PARAMS)
         pf = view("pf", n_prm + 6 + len(spans))  # prm then out (_kernels._finish_step)
         prm_finish, fo = pf[:n_prm], pf[n_prm:]
@@ -655,9 +833,28 @@ class SafetyFilter:
         tb = self.barriers.get("table")
         tab[:] = (math.nan, math.nan, math.nan) if tb is None else (tb.alpha, tb.margin, math.nan)
         names = tuple(name for name, _ in asm._slack_spans)
-        return (asm, asm._flat, fp, ib, prm_build, prm_finish, fo, _slack_dict(names),
-                work[:n], work[n:n + 3], work[n + 3:2 * n + 3], work[2 * n + 3:], M, D,
-                view("F", 12), adm.M, adm.D, daqp, _NO_DAQP if daqp is None else daqp[2], tab)
+        return (
+            asm,
+            asm._flat,
+            fp,
+            ib,
+            prm_build,
+            prm_finish,
+            fo,
+            _slack_dict(names),
+            work[:n],
+            work[n : n + 3],
+            work[n + 3 : 2 * n + 3],
+            work[2 * n + 3 :],
+            M,
+            D,
+            view("F", 12),
+            adm.M,
+            adm.D,
+            daqp,
+            _NO_DAQP if daqp is None else daqp[2],
+            tab,
+        )
 
     def _step_fast(self, state, q_nom, t_start, table: bool = False) -> np.ndarray | None:
         """:meth:`step` for the standard barriers (and, with ``table``, the table barrier's
@@ -689,8 +886,28 @@ class SafetyFilter:
         adm = self.admittance
         if fx is None or fx[0] is not asm or fx[15] is not adm.M or fx[16] is not adm.D:
             fx = self._fast = self._fast_arrays(asm)  # a new assembler (or new gains)
-        (_, flat, fp, ib, prm_b, prm_f, fo, slack_dict, a, F_rep, jv, so, fM, fD, F_given, _,
-         _, daqp, dflat, tab) = fx
+        (
+            _,
+            flat,
+            fp,
+            ib,
+            prm_b,
+            prm_f,
+            fo,
+            slack_dict,
+            a,
+            F_rep,
+            jv,
+            so,
+            fM,
+            fD,
+            F_given,
+            _,
+            _,
+            daqp,
+            dflat,
+            tab,
+        ) = fx
         build, finish = _KERNELS[0], _KERNELS[1]
         if adm.schedule is not None:
             fM[:], fD[:] = adm.gains(state.t)
@@ -711,16 +928,58 @@ class SafetyFilter:
         while True:
             try:
                 if table:  # the table rows too (_kernels._build_packed_table)
-                    code = _KERNELS[6](state.t, state.dt, q_nom, state.q, state.p, J, points,
-                                       state.point_jacobians, state.point_radii,
-                                       state.obstacle_pos, state.obstacle_vel, state.goal_pos,
-                                       state.wrench, adm.v_a, flat, fp, ib, mode, q_ref, v_new,
-                                       F_own, dflat, tp, tj, th)
+                    code = _KERNELS[6](
+                        state.t,
+                        state.dt,
+                        q_nom,
+                        state.q,
+                        state.p,
+                        J,
+                        points,
+                        state.point_jacobians,
+                        state.point_radii,
+                        state.obstacle_pos,
+                        state.obstacle_vel,
+                        state.goal_pos,
+                        state.wrench,
+                        adm.v_a,
+                        flat,
+                        fp,
+                        ib,
+                        mode,
+                        q_ref,
+                        v_new,
+                        F_own,
+                        dflat,
+                        tp,
+                        tj,
+                        th,
+                    )
                 else:
-                    code = build(state.t, state.dt, q_nom, state.q, state.p, J, points,
-                                 state.point_jacobians, state.point_radii, state.obstacle_pos,
-                                 state.obstacle_vel, state.goal_pos, state.wrench, adm.v_a, flat,
-                                 fp, ib, mode, q_ref, v_new, F_own, dflat)
+                    code = build(
+                        state.t,
+                        state.dt,
+                        q_nom,
+                        state.q,
+                        state.p,
+                        J,
+                        points,
+                        state.point_jacobians,
+                        state.point_radii,
+                        state.obstacle_pos,
+                        state.obstacle_vel,
+                        state.goal_pos,
+                        state.wrench,
+                        adm.v_a,
+                        flat,
+                        fp,
+                        ib,
+                        mode,
+                        q_ref,
+                        v_new,
+                        F_own,
+                        dflat,
+                    )
             except TypeError:  # another type or layout (no such compiled signature)
                 if mode & 3 != _kernels.MODE_FULL:
                     raise  # the same arrays passed the first call
@@ -756,9 +1015,17 @@ class SafetyFilter:
         if self._qdd_dt is not None or not asm.bounds_written:  # else constant: written once
             asm.set_bounds(*self.bounds())
         cfg = self.config
-        summary = (_summary_dicts, cfg, dist, h_obs_min, h_jl_min, h_goal, T_before,
-                   state.obstacle_radius,
-                   None if self._q_limits is None else self._outside_limits(state.q))
+        summary = (
+            _summary_dicts,
+            cfg,
+            dist,
+            h_obs_min,
+            h_jl_min,
+            h_goal,
+            T_before,
+            state.obstacle_radius,
+            None if self._q_limits is None else self._outside_limits(state.q),
+        )
         if table:  # with the smallest table value, from the build kernel
             summary = (_summary_dicts_table, tab[2].item(), *summary[1:])
 
@@ -768,7 +1035,8 @@ class SafetyFilter:
         else:  # FilterQPBackend.solve after DaqpBackend.solve's kernel, which the build ran
             flags = int(daqp_flags)
             x, solver_status = daqp[1].solve_prepared(
-                daqp[3], daqp[4], daqp[6] if flags & _kernels.DAQP_SCALED else daqp[5], flags)
+                daqp[3], daqp[4], daqp[6] if flags & _kernels.DAQP_SCALED else daqp[5], flags
+            )
             daqp[0].last_status = solver_status
             if solver_status is not SOLVED:
                 x, solver_status = None, "not_found"
@@ -782,8 +1050,21 @@ class SafetyFilter:
             except TypeError:
                 code = _kernels.NOT_ACCEPTED
         if code != _kernels.OK:  # the answer is not used as it is: the Python path decides
-            return self._finish(state, x, solver_status, q_nom, q_ref, W, W_raw, a, F_tank,
-                                dropout, T_before, summary, t_start)
+            return self._finish(
+                state,
+                x,
+                solver_status,
+                q_nom,
+                q_ref,
+                W,
+                W_raw,
+                a,
+                F_tank,
+                dropout,
+                T_before,
+                summary,
+                t_start,
+            )
         out = fo.tolist()
         max_res, objective, flow, energy, passive, correction = out[:6]
         self.tank.energy = energy
@@ -792,19 +1073,30 @@ class SafetyFilter:
         # on first access (FilterReport.__getattr__)
         report = FilterReport.__new__(FilterReport)
         report.__dict__.update(
-            q_dot_nominal=q_nom, q_dot_ref=q_ref, slack=slack_dict(out), qp_status="solved",
-            fallback=False, correction_norm=correction,
-            intervened=correction > cfg.intervention_tol, passivity_active=passive != 0.0,
-            wrench_dropout=dropout, solve_time_s=self.last_solve_time_s, step_time_s=0.0,
-            n_qp_failures=self.n_qp_failures, wrench_stale=self._wrench_stale,
-            wrench_overload=W_raw > cfg.W_max, _summary_args=summary,
-            _rest=(q_safe, v_new, energy, T_before, flow, max_res, objective, W, F_tank))
+            q_dot_nominal=q_nom,
+            q_dot_ref=q_ref,
+            slack=slack_dict(out),
+            qp_status="solved",
+            fallback=False,
+            correction_norm=correction,
+            intervened=correction > cfg.intervention_tol,
+            passivity_active=passive != 0.0,
+            wrench_dropout=dropout,
+            solve_time_s=self.last_solve_time_s,
+            step_time_s=0.0,
+            n_qp_failures=self.n_qp_failures,
+            wrench_stale=self._wrench_stale,
+            wrench_overload=W_raw > cfg.W_max,
+            _summary_args=summary,
+            _rest=(q_safe, v_new, energy, T_before, flow, max_res, objective, W, F_tank),
+        )
         self.last_report = report
         report.step_time_s = time.perf_counter() - t_start
         return q_safe.copy()
 
-    def _no_worse_than_stopping(self, problem, x, W, q_ref, f_x: float | None = None,
-                                f_0: float | None | bool = False) -> bool:
+    def _no_worse_than_stopping(
+        self, problem, x, W, q_ref, f_x: float | None = None, f_0: float | None | bool = False
+    ) -> bool:
         """The objective at ``x`` is at most that of ``q_dot = 0`` with the smallest slacks it
         needs (``delta = max(0, -h)`` on the soft rows), a feasible point whenever the hard rows
         hold at 0 (True when they do not: no such reference point). Tolerance: every variable off
@@ -827,19 +1119,40 @@ class SafetyFilter:
         self.n_qp_failures += 1
         q_safe = np.zeros(n)
         self._q_dot_prev = q_safe
-        nan_cbf = {"obstacle": math.nan, "joint_limits": math.nan, "goal": math.nan,
-                   "tank": T_before - self.config.eps}
+        nan_cbf = {
+            "obstacle": math.nan,
+            "joint_limits": math.nan,
+            "goal": math.nan,
+            "tank": T_before - self.config.eps,
+        }
         if "table" in self.barriers:
             nan_cbf["table"] = math.nan
         self.last_solve_time_s = 0.0
         self.last_report = FilterReport(
-            q_dot_nominal=q_nom, q_dot_ref=q_nom.copy(), q_dot_safe=q_safe,
-            v_a=self.admittance.v_a, tank_energy=self.tank.energy, tank_energy_before=T_before,
-            tank_flow=0.0, cbf=nan_cbf, slack={}, violation={}, cost=0.0,
-            obstacle_distance=math.nan, qp_status=status, fallback=True, max_residual=math.inf,
-            objective=math.nan, W=1.0, correction_norm=float(np.linalg.norm(q_nom)),
-            intervened=True, passivity_active=False, wrench=self._wrench_last.copy(),
-            wrench_dropout=False, n_qp_failures=self.n_qp_failures)
+            q_dot_nominal=q_nom,
+            q_dot_ref=q_nom.copy(),
+            q_dot_safe=q_safe,
+            v_a=self.admittance.v_a,
+            tank_energy=self.tank.energy,
+            tank_energy_before=T_before,
+            tank_flow=0.0,
+            cbf=nan_cbf,
+            slack={},
+            violation={},
+            cost=0.0,
+            obstacle_distance=math.nan,
+            qp_status=status,
+            fallback=True,
+            max_residual=math.inf,
+            objective=math.nan,
+            W=1.0,
+            correction_norm=float(np.linalg.norm(q_nom)),
+            intervened=True,
+            passivity_active=False,
+            wrench=self._wrench_last.copy(),
+            wrench_dropout=False,
+            n_qp_failures=self.n_qp_failures,
+        )
         self.last_report.step_time_s = time.perf_counter() - t_start
         return q_safe.copy()
 
@@ -851,8 +1164,13 @@ def _table_fields(state):
     tp = getattr(state, "table_points", None)
     tj = getattr(state, "table_point_jacobians", None)
     th = getattr(state, "table_height", None)
-    if (type(tp) is not np.ndarray or type(tj) is not np.ndarray or tp.ndim != 2
-            or tp.shape[0] < 1 or (type(th) is not float and type(th) is not np.float64)):
+    if (
+        type(tp) is not np.ndarray
+        or type(tj) is not np.ndarray
+        or tp.ndim != 2
+        or tp.shape[0] < 1
+        or (type(th) is not float and type(th) is not np.float64)
+    ):
         return None
     return tp, tj, th
 
@@ -868,8 +1186,12 @@ def _slack_dict(names: tuple[str, ...]):
     if names == ("obstacle", "joint_limits", "table"):
         return lambda out: {"obstacle": out[6], "joint_limits": out[7], "table": out[8]}
     if names == ("obstacle", "joint_limits", "table", "goal"):
-        return lambda out: {"obstacle": out[6], "joint_limits": out[7], "table": out[8],
-                            "goal": out[9]}
+        return lambda out: {
+            "obstacle": out[6],
+            "joint_limits": out[7],
+            "table": out[8],
+            "goal": out[9],
+        }
     return lambda out: dict(zip(names, out[6:], strict=True))
 
 
@@ -927,15 +1249,18 @@ def _summary(cfg, r, obstacle_radius, h_obs, h_jl, h_goal, T, sq, outside=None, 
 def _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, obstacle_radius, outside=None):
     """``outside``: whether a joint is outside its limits, if the barrier's margin keeps
     ``h_jl_min < 0`` from telling (SafetyFilter._outside_limits)."""
-    cbf = {"obstacle": h_obs_min, "joint_limits": h_jl_min, "goal": h_goal,
-           "tank": T - cfg.eps}
+    cbf = {"obstacle": h_obs_min, "joint_limits": h_jl_min, "goal": h_goal, "tank": T - cfg.eps}
     v_obstacle = dist < cfg.D_min
     v_collision = dist < float(obstacle_radius)
     # h_i < 0 exactly when q_i is outside the barrier's [q-_i, q+_i] (the limits, no margin)
     v_joint_limits = h_jl_min < 0.0 if outside is None else outside
     v_tank = T < cfg.eps - 1e-9
-    violation = {"obstacle": v_obstacle, "collision": v_collision,
-                 "joint_limits": v_joint_limits, "tank": v_tank}
+    violation = {
+        "obstacle": v_obstacle,
+        "collision": v_collision,
+        "joint_limits": v_joint_limits,
+        "tank": v_tank,
+    }
     cost = 1.0 if (v_obstacle or v_collision or v_joint_limits or v_tank) else 0.0
     return cbf, violation, cost, dist
 
@@ -968,13 +1293,13 @@ def _evaluate_scalar(cfg, obstacle, jl, state, h_goal, T, outside=None):
         if d < dist:
             dist = d
     h_jl_min = math.inf
-    for q, s, hi, lo in zip(state.q.tolist(), jl._scale.tolist(), jl.q_max.tolist(),
-                            jl.q_min.tolist(), strict=True):
+    for q, s, hi, lo in zip(
+        state.q.tolist(), jl._scale.tolist(), jl.q_max.tolist(), jl.q_min.tolist(), strict=True
+    ):
         h = s * (hi - q) * (q - lo)
         acc += h
         if h < h_jl_min:
             h_jl_min = h
     if not math.isfinite(acc) or h_obs_min == math.inf or h_jl_min == math.inf:
         return None
-    return _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, state.obstacle_radius,
-                          outside)
+    return _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, state.obstacle_radius, outside)

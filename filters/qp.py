@@ -76,12 +76,16 @@ class QPLayout:
         return self.n + self.n_slack
 
     @staticmethod
-    def build(n: int, k: int, goal: bool, passivity: bool,
-              hard: Mapping[str, bool], table: int = 0) -> QPLayout:
+    def build(
+        n: int, k: int, goal: bool, passivity: bool, hard: Mapping[str, bool], table: int = 0
+    ) -> QPLayout:
         """Layout for ``n`` joints, ``k`` obstacle points, ``table`` table rows (links);
         ``hard[name]`` rows get no slack."""
-        sizes = ([("obstacle", k), ("joint_limits", n)] + ([("table", table)] if table else [])
-                 + ([("goal", 1)] if goal else []))
+        sizes = (
+            [("obstacle", k), ("joint_limits", n)]
+            + ([("table", table)] if table else [])
+            + ([("goal", 1)] if goal else [])
+        )
         row = 0
         col = n
         fams = []
@@ -98,9 +102,16 @@ class QPLayout:
         if passivity:
             pas = row
             row += 1
-        return QPLayout(n=n, n_slack=col - n, n_rows=row, obstacle=slices["obstacle"],
-                        joint_limits=slices["joint_limits"], goal=slices.get("goal"),
-                        passivity=pas, families=tuple(fams))
+        return QPLayout(
+            n=n,
+            n_slack=col - n,
+            n_rows=row,
+            obstacle=slices["obstacle"],
+            joint_limits=slices["joint_limits"],
+            goal=slices.get("goal"),
+            passivity=pas,
+            families=tuple(fams),
+        )
 
 
 #: QPAssembler's arrays in its flat buffer, in this order
@@ -122,8 +133,16 @@ class QPAssembler:
         m = L.n_rows
         # every array a contiguous view into one buffer, each starting on a 64-byte boundary
         # (the compiled fast path takes the buffer and FLAT_FIELDS' offsets as one argument)
-        sizes = {"P": nx * nx, "q": nx, "_A": (m + 2 * nx) * nx, "_b": m + 2 * nx,
-                 "_r": m + 2 * nx, "lb": nx, "ub": nx, "slack_weights": L.n_slack}
+        sizes = {
+            "P": nx * nx,
+            "q": nx,
+            "_A": (m + 2 * nx) * nx,
+            "_b": m + 2 * nx,
+            "_r": m + 2 * nx,
+            "lb": nx,
+            "ub": nx,
+            "slack_weights": L.n_slack,
+        }
         offsets, end = {}, 0
         for name in FLAT_FIELDS:
             offsets[name] = end
@@ -134,7 +153,7 @@ class QPAssembler:
 
         def view(name, shape):
             o = offsets[name]
-            return self._flat[o: o + sizes[name]].reshape(shape)
+            return self._flat[o : o + sizes[name]].reshape(shape)
 
         self.P = view("P", (nx, nx))
         self.q = view("q", (nx,))
@@ -142,15 +161,15 @@ class QPAssembler:
         # check is then one matrix-vector product (:meth:`check`). G, h stay contiguous arrays.
         self._A = view("_A", (m + 2 * nx, nx))
         self._b = view("_b", (m + 2 * nx,))
-        self._A[m: m + nx] = -np.eye(nx)
-        self._A[m + nx:] = np.eye(nx)
+        self._A[m : m + nx] = -np.eye(nx)
+        self._A[m + nx :] = np.eye(nx)
         self._r = view("_r", (m + 2 * nx,))
         self.G = self._A[:m]
         self.h = self._b[:m]
         self.lb = view("lb", (nx,))
         self.ub = view("ub", (nx,))
         self.ub[:] = np.inf
-        self._b[m + nx:] = np.inf
+        self._b[m + nx :] = np.inf
         self._diag_q = np.arange(L.n)
         self.slack_weights = view("slack_weights", (L.n_slack,))
         for name, rows, cols in L.families:
@@ -158,11 +177,12 @@ class QPAssembler:
                 continue
             k = rows.stop - rows.start
             self.G[rows.start + np.arange(k), cols.start + np.arange(k)] = -1.0
-            self.slack_weights[cols.start - L.n: cols.stop - L.n] = slack_weights[name]
+            self.slack_weights[cols.start - L.n : cols.stop - L.n] = slack_weights[name]
         sd = np.arange(L.n, nx)
         self.P[sd, sd] = 2.0 * self.slack_weights
-        self.problem = qpsolvers.Problem(self.P, self.q, self.G, self.h, None, None,
-                                         self.lb, self.ub)
+        self.problem = qpsolvers.Problem(
+            self.P, self.q, self.G, self.h, None, None, self.lb, self.ub
+        )
         self._bind_views()
 
     def _bind_views(self) -> None:
@@ -171,7 +191,8 @@ class QPAssembler:
         n, nx = L.n, L.nx
         self._row_views = {name: (self.G[rows, :n], self.h[rows]) for name, rows, _ in L.families}
         self._P_diag_q = np.lib.stride_tricks.as_strided(
-            self.P, shape=(n,), strides=((nx + 1) * self.P.itemsize,), writeable=True)
+            self.P, shape=(n,), strides=((nx + 1) * self.P.itemsize,), writeable=True
+        )
         self._q_q = self.q[:n]
         self._W = math.nan  # the W last written into P
         if L.passivity is not None:
@@ -196,12 +217,16 @@ class QPAssembler:
         #: ``(name, (start, stop))`` per family: its slack entries ``x[start:stop]`` (None: hard)
         self._slack_spans = tuple(
             (name, None if cols is None else (cols.start, cols.stop))
-            for name, _rows, cols in L.families)
+            for name, _rows, cols in L.families
+        )
         self.bounds_written = False
 
     def __getstate__(self) -> dict[str, Any]:
-        state = {k: v for k, v in self.__dict__.items()
-                 if k in ("layout", "_slack_weight_map", "P", "q", "_A", "_b", "lb", "ub")}
+        state = {
+            k: v
+            for k, v in self.__dict__.items()
+            if k in ("layout", "_slack_weight_map", "P", "q", "_A", "_b", "lb", "ub")
+        }
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -231,8 +256,8 @@ class QPAssembler:
         n, m = L.n, L.n_rows
         self.lb[:n] = lb
         self.ub[:n] = ub
-        np.negative(self.lb, out=self._b[m: m + L.nx])
-        self._b[m + L.nx:] = self.ub
+        np.negative(self.lb, out=self._b[m : m + L.nx])
+        self._b[m + L.nx :] = self.ub
         self.bounds_written = True
 
     def check(self, x: np.ndarray | None, tol: float) -> tuple[str, float]:
@@ -258,8 +283,9 @@ class QPAssembler:
         d *= d
         return float(W * (q_dot_ref @ q_dot_ref) + self.slack_weights @ d)
 
-    def answer_summary(self, x: np.ndarray, W: float, q_dot_ref: np.ndarray, tol: float
-                       ) -> tuple[float, float | None, dict[str, float]]:
+    def answer_summary(
+        self, x: np.ndarray, W: float, q_dot_ref: np.ndarray, tol: float
+    ) -> tuple[float, float | None, dict[str, float]]:
         """``(objective at x, stop_objective(W, q_dot_ref, tol), slack_max(x))`` in one pass of
         scalar arithmetic over ``x``, ``q_dot_ref`` and ``h`` (cheaper than eleven numpy calls on
         arrays this small; equal to :func:`objective_value` and the two methods up to rounding)."""
@@ -282,23 +308,28 @@ class QPAssembler:
         f_0 = W * r2 + s_0
         if self._hard_row_list and min(hl[i] for i in self._hard_row_list) < -tol:
             f_0 = None
-        slack = {name: (0.0 if span is None else max(xs[span[0]: span[1]]))
-                 for name, span in self._slack_spans}
+        slack = {
+            name: (0.0 if span is None else max(xs[span[0] : span[1]]))
+            for name, span in self._slack_spans
+        }
         return W * e2 + s_x, f_0, slack
 
     def slack_max(self, x: np.ndarray) -> dict[str, float]:
         """Largest slack of each row family at ``x`` (0.0 for hard families)."""
         xs = x.tolist()
-        return {name: (0.0 if span is None else max(xs[span[0]: span[1]]))
-                for name, span in self._slack_spans}
+        return {
+            name: (0.0 if span is None else max(xs[span[0] : span[1]]))
+            for name, span in self._slack_spans
+        }
 
     def snapshot(self) -> qpsolvers.Problem:
         """A deep copy of the current problem (safe to keep across steps)."""
         return copy.deepcopy(self.problem)
 
 
-def objective_value(x: np.ndarray, n: int, W: float, q_dot_ref: np.ndarray,
-                    slack_weights: np.ndarray) -> float:
+def objective_value(
+    x: np.ndarray, n: int, W: float, q_dot_ref: np.ndarray, slack_weights: np.ndarray
+) -> float:
     """``||q_dot - q_dot_ref||^2_W + sum_m l_m delta_m^2`` at ``x = [q_dot; delta]``.
 
     Equals ``1/2 x^T P x + q^T x + W ||q_dot_ref||^2`` of the assembled problem.
@@ -308,8 +339,9 @@ def objective_value(x: np.ndarray, n: int, W: float, q_dot_ref: np.ndarray,
     return float(W * (e @ e) + slack_weights @ (d * d))
 
 
-def check_solution(problem: qpsolvers.Problem, x: np.ndarray | None,
-                   tol: float) -> tuple[str, float]:
+def check_solution(
+    problem: qpsolvers.Problem, x: np.ndarray | None, tol: float
+) -> tuple[str, float]:
     """Check ``x`` against every row and bound: returns ``(status, max_violation)``.
 
     ``status`` is ``"solved"`` if ``x`` is finite, has the right shape and violates no row or

@@ -65,8 +65,11 @@ SOLVED = "solved"
 
 #: DAQP's (and ours, for it) stand-in for an infinite bound.
 _DAQP_INF = 1e30
-_DAQP_SCALED, _DAQP_NEW_H, _DAQP_NEW_BL = (_kernels.DAQP_SCALED, _kernels.DAQP_NEW_H,
-                                           _kernels.DAQP_NEW_BL)
+_DAQP_SCALED, _DAQP_NEW_H, _DAQP_NEW_BL = (
+    _kernels.DAQP_SCALED,
+    _kernels.DAQP_NEW_H,
+    _kernels.DAQP_NEW_BL,
+)
 #: ProxQP's stand-in for an infinite bound (it does not accept inf).
 _PROXQP_INF = 1e20
 
@@ -287,7 +290,7 @@ class DaqpBackend:
         self.dflat_offsets = offsets
 
         def view(key):
-            return self._dflat[offsets[key]: offsets[key] + sizes[key]]
+            return self._dflat[offsets[key] : offsets[key] + sizes[key]]
 
         self._G = view("G").reshape(m, n)
         self._s = np.empty(m)
@@ -325,8 +328,9 @@ class DaqpBackend:
 
     def solve(self, P, q, G, h, lb, ub):  # noqa: D102 (QPBackend)
         try:  # compiled: the bounds and the scaled rows in one call
-            flags = _kernels.kernels()[2](G, h, lb, ub, self._row_mode, self._G, self._bupper,
-                                          self._blower, P, self._P_last)
+            flags = _kernels.kernels()[2](
+                G, h, lb, ub, self._row_mode, self._G, self._bupper, self._blower, P, self._P_last
+            )
             if flags & _DAQP_SCALED:
                 G = self._G
         except TypeError:  # arrays of another type or layout: the numpy reference
@@ -576,13 +580,18 @@ class PiqpBackend:
         self._piqp = piqp
         self._solver = self._new_solver()
         rows = np.zeros(0, dtype=np.intp) if slack_rows is None else np.asarray(slack_rows)
-        if rows.size and (rows.size > n or rows.min() < 0 or rows.max() >= m
-                          or np.unique(rows).size != rows.size):
+        if rows.size and (
+            rows.size > n or rows.min() < 0 or rows.max() >= m or np.unique(rows).size != rows.size
+        ):
             raise ValueError(f"slack_rows must be distinct rows of G (m={m}), got {rows}")
         self._slack_col = np.full(m, -1, dtype=np.int64)  # the slack column of each row
         self._slack_col[rows] = np.arange(n - rows.size, n)
-        self._Pr, self._qr, self._lbr, self._ubr = np.empty(n * n), np.empty(n), np.empty(n), \
-            np.empty(n)
+        self._Pr, self._qr, self._lbr, self._ubr = (
+            np.empty(n * n),
+            np.empty(n),
+            np.empty(n),
+            np.empty(n),
+        )
         self._Gr, self._hr = np.empty(max(m * n, 1)), np.empty(max(m, 1))
         self._cols, self._rows = np.empty(n, dtype=np.int64), np.empty(max(m, 1), dtype=np.int64)
         self._dims: tuple[int, int] | None = None  # (nr, mr) of the last setup
@@ -597,13 +606,23 @@ class PiqpBackend:
 
     def solve(self, P, q, G, h, lb, ub):  # noqa: D102 (QPBackend)
         reduce, expand = _kernels.kernels()[3:5]
-        args = (self._slack_col, self._Pr, self._qr, self._Gr, self._hr, self._lbr, self._ubr,
-                self._cols, self._rows)
+        args = (
+            self._slack_col,
+            self._Pr,
+            self._qr,
+            self._Gr,
+            self._hr,
+            self._lbr,
+            self._ubr,
+            self._cols,
+            self._rows,
+        )
         try:
             nr, mr = reduce(P, q, G, h, lb, ub, *args)
         except TypeError:  # another dtype or layout: as float64 C arrays
-            P, q, G, h, lb, ub = (np.ascontiguousarray(v, dtype=float)
-                                  for v in (P, q, G, h, lb, ub))
+            P, q, G, h, lb, ub = (
+                np.ascontiguousarray(v, dtype=float) for v in (P, q, G, h, lb, ub)
+            )
             nr, mr = reduce(P, q, G, h, lb, ub, *args)
         Pr = self._Pr[: nr * nr].reshape(nr, nr).T  # column-major views
         Gr = self._Gr[: mr * nr].reshape(nr, mr).T if mr else None
@@ -622,8 +641,15 @@ class PiqpBackend:
             self._solver = self._new_solver()  # a failed solve may leave a bad state
             self._dims = None
             return self.x, f"piqp:{status.name}"
-        expand(np.array(result.x, dtype=float), nr, self._cols, G, h,  # result.x: read-only
-               self._slack_col, self.x)
+        expand(
+            np.array(result.x, dtype=float),
+            nr,
+            self._cols,
+            G,
+            h,  # result.x: read-only
+            self._slack_col,
+            self.x,
+        )
         return self.x, SOLVED
 
 
@@ -759,8 +785,9 @@ def make_backend(
     if name == "daqp-soft":
         if slack_rows is None:
             raise ValueError("backend 'daqp-soft' needs slack_rows (the row of each slack column)")
-        return DaqpSoftBackend(n, m, slack_rows, options, scale_rows=scale_rows is not False,
-                               warm_start=warm_start)
+        return DaqpSoftBackend(
+            n, m, slack_rows, options, scale_rows=scale_rows is not False, warm_start=warm_start
+        )
     if name == "piqp":
         return PiqpBackend(n, m, options, warm_start, slack_rows=slack_rows)
     if name == "proxqp":

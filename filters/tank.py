@@ -59,8 +59,13 @@ class EnergyTank:
         """Right-hand side ``T(k) - eps`` [J] of the row ``-a . q_dot <= T(k) - eps``."""
         return self.energy - self.eps
 
-    def update(self, a: np.ndarray, q_dot: np.ndarray, inflow_allowed: bool = True,
-               flow: float | None = None) -> float:
+    def update(
+        self,
+        a: np.ndarray,
+        q_dot: np.ndarray,
+        inflow_allowed: bool = True,
+        flow: float | None = None,
+    ) -> float:
         """Apply one step; returns the energy flow ``a . q_dot`` actually credited [J].
 
         ``inflow_allowed=False`` credits only losses (``min(0, a . q_dot)``): used while the

@@ -84,31 +84,48 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
     ============================  =============================================================
     """
 
-    def __init__(self, env: gym.Env, config: FilterConfig | None = None, *,
-                 include_tank_in_obs: bool = False, timing: bool = False):
-        gym.utils.RecordConstructorArgs.__init__(self, config=config,
-                                                 include_tank_in_obs=include_tank_in_obs,
-                                                 timing=timing)
+    def __init__(
+        self,
+        env: gym.Env,
+        config: FilterConfig | None = None,
+        *,
+        include_tank_in_obs: bool = False,
+        timing: bool = False,
+    ):
+        gym.utils.RecordConstructorArgs.__init__(
+            self, config=config, include_tank_in_obs=include_tank_in_obs, timing=timing
+        )
         gym.Wrapper.__init__(self, env)
         base = env.unwrapped
         if not callable(getattr(base, "robot_state", None)) or not hasattr(base, "qd_max"):
-            raise TypeError(f"{type(base).__name__} provides no robot_state() and qd_max: "
-                            "TankCBFSafetyFilter needs the state record of docs/ARCHITECTURE.md")
+            raise TypeError(
+                f"{type(base).__name__} provides no robot_state() and qd_max: "
+                "TankCBFSafetyFilter needs the state record of docs/ARCHITECTURE.md"
+            )
         qd_max = np.asarray(base.qd_max, dtype=np.float64).copy()
         space = env.action_space
-        if not (isinstance(space, gym.spaces.Box) and space.shape == qd_max.shape
-                and np.all(space.low == -1.0) and np.all(space.high == 1.0)):
-            raise ValueError(f"TankCBFSafetyFilter needs an action space Box(-1, 1, "
-                             f"{qd_max.shape}) (normalised joint velocity), got {space}")
+        if not (
+            isinstance(space, gym.spaces.Box)
+            and space.shape == qd_max.shape
+            and np.all(space.low == -1.0)
+            and np.all(space.high == 1.0)
+        ):
+            raise ValueError(
+                f"TankCBFSafetyFilter needs an action space Box(-1, 1, "
+                f"{qd_max.shape}) (normalised joint velocity), got {space}"
+            )
         dt = float(base.dt)
         if config is None:
             config = FilterConfig(dt=dt, qd_max=tuple(qd_max))
         if not math.isclose(config.dt, dt, rel_tol=1e-9):
-            raise FilterConfigError(f"FilterConfig.dt = {config.dt!r}: differs from the "
-                                    f"environment's dt = {dt!r}")
+            raise FilterConfigError(
+                f"FilterConfig.dt = {config.dt!r}: differs from the environment's dt = {dt!r}"
+            )
         if len(config.qd_max) != qd_max.shape[0] or np.any(np.array(config.qd_max) > qd_max):
-            raise FilterConfigError(f"FilterConfig.qd_max = {config.qd_max!r}: must not exceed "
-                                    f"the environment's qd_max = {tuple(qd_max)}")
+            raise FilterConfigError(
+                f"FilterConfig.qd_max = {config.qd_max!r}: must not exceed "
+                f"the environment's qd_max = {tuple(qd_max)}"
+            )
         self.filter = SafetyFilter(config)
         self.qd_max = qd_max
         self.include_tank_in_obs = bool(include_tank_in_obs)
@@ -116,13 +133,15 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if self.include_tank_in_obs:
             obs_space = env.observation_space
             if not (isinstance(obs_space, gym.spaces.Box) and len(obs_space.shape) == 1):
-                raise ValueError("include_tank_in_obs needs a flat Box observation space, got "
-                                 f"{obs_space}")
+                raise ValueError(
+                    f"include_tank_in_obs needs a flat Box observation space, got {obs_space}"
+                )
             low = config.eps if config.use_tank else -np.inf
             self.observation_space = gym.spaces.Box(
                 low=np.append(obs_space.low, low).astype(obs_space.dtype),
                 high=np.append(obs_space.high, config.T_max).astype(obs_space.dtype),
-                dtype=obs_space.dtype)
+                dtype=obs_space.dtype,
+            )
         self._state = None
         self._n_clipped = 0
         self._base = env.unwrapped  # robot_state() without the wrapper chain's lookups
@@ -171,8 +190,9 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # each of SafetyFilter's paths; the lazy ones are not read)
         report = filt.last_report.__dict__
         obs, reward, terminated, truncated, info = self.env.step(q_dot_safe / qd_max)
-        state = self._state = (self._base.robot_state(table_points=True) if self._table
-                               else self._base.robot_state())
+        state = self._state = (
+            self._base.robot_state(table_points=True) if self._table else self._base.robot_state()
+        )
         cbf, violation, cost, dist = filt.evaluate(state)
         # the keys in the order of _add_state_info and then the report's; "cost" stays where
         # the environment put it (item assignments: cheaper than dict.update with keywords)
@@ -222,8 +242,9 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         try:
             a = np.asarray(action)
         except Exception as exc:  # noqa: BLE001 - e.g. ragged sequences
-            raise ValueError(f"action must be a numeric array of shape {self.qd_max.shape}: "
-                             f"{exc}") from exc
+            raise ValueError(
+                f"action must be a numeric array of shape {self.qd_max.shape}: {exc}"
+            ) from exc
         if a.dtype.kind not in "fiu":
             raise ValueError(f"action must be a real numeric array, got dtype {a.dtype}")
         if a.shape != self.qd_max.shape:

@@ -65,15 +65,27 @@ def machine() -> dict[str, Any]:
     except OSError:
         pass
     versions = {}
-    for pkg in ("numpy", "scipy", "mujoco", "gymnasium", "qpsolvers", "piqp", "daqp", "quadprog",
-                "proxsuite", "osqp", "clarabel"):
+    for pkg in (
+        "numpy",
+        "scipy",
+        "mujoco",
+        "gymnasium",
+        "qpsolvers",
+        "piqp",
+        "daqp",
+        "quadprog",
+        "proxsuite",
+        "osqp",
+        "clarabel",
+    ):
         try:
             versions[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             versions[pkg] = None
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, check=False).stdout.strip()
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False
+        ).stdout.strip()
     except OSError:
         commit = ""
     return {
@@ -98,10 +110,13 @@ def _stats(t: list[float] | np.ndarray, block: int = 250) -> dict[str, float]:
     ``block`` samples (the least disturbed stretch: on a shared machine the overall p99 is the
     scheduler's, a few ms whenever another process takes the core)."""
     a = np.asarray(t) * 1e6
-    chunks = [a[i: i + block] for i in range(0, a.size - block + 1, block)] or [a]
-    return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)),
-            "p99_quiet_us": float(min(np.percentile(c, 99) for c in chunks)),
-            "mean_us": float(a.mean())}
+    chunks = [a[i : i + block] for i in range(0, a.size - block + 1, block)] or [a]
+    return {
+        "median_us": float(np.median(a)),
+        "p99_us": float(np.percentile(a, 99)),
+        "p99_quiet_us": float(min(np.percentile(c, 99) for c in chunks)),
+        "mean_us": float(a.mean()),
+    }
 
 
 # ------------------------------------------------------------------------------------------
@@ -131,8 +146,11 @@ def _scene(name: str):
         u = env.unwrapped
         cfg = FilterConfig(dt=u.dt, qd_max=tuple(u.qd_max))
         return env, cfg, make_policy("goal_p", env)
-    exp = {"obstacle_pass": "obstacle", "human_interaction": "guided",
-           "tank_at_floor": "passivity"}[name]
+    exp = {
+        "obstacle_pass": "obstacle",
+        "human_interaction": "guided",
+        "tank_at_floor": "passivity",
+    }[name]
     env = gym.make("CollabUR10e-v0", scenario=paper.scenario_for(exp), max_episode_steps=10**9)
     u = env.unwrapped
     return env, paper.filter_config(exp, u.dt, u.qd_max), None
@@ -166,8 +184,9 @@ def record(name: str, steps: int, total: int = 4500, seed: int = 0) -> Recording
             p = flt._assembler.problem
             rec.states.append(s.copy())
             rec.q_nominal.append(q_nom)
-            rec.problems.append(tuple(np.array(v, copy=True)
-                                      for v in (p.P, p.q, p.G, p.h, p.lb, p.ub)))
+            rec.problems.append(
+                tuple(np.array(v, copy=True) for v in (p.P, p.q, p.G, p.h, p.lb, p.ub))
+            )
         obs, _, term, trunc, _ = env.step(q_safe / qd_max)
         if term or trunc:
             obs, _ = env.reset(seed=seed + k + 1)
@@ -247,8 +266,10 @@ def solve_alone(recs: list[Recording], variants: list[tuple[str, str, dict]]) ->
     """``variants``: (label, backend name, make_backend kwargs); turns every BLOCK problems."""
     from filters.qp_backends import SOLVED, make_backend, max_violation, slack_structure
 
-    res = {label: {"solve": [], "dq": 0.0, "viol": 0.0, "failures": 0, "problems": 0}
-           for label, _, _ in variants}
+    res = {
+        label: {"solve": [], "dq": 0.0, "viol": 0.0, "failures": 0, "problems": 0}
+        for label, _, _ in variants
+    }
     ref_counts = {"quadprog": 0, "clarabel": 0, "none": 0, "disagree": 0}
     for rec in recs:
         probs = rec.problems
@@ -259,8 +280,9 @@ def solve_alone(recs: list[Recording], variants: list[tuple[str, str, dict]]) ->
         import qpsolvers
 
         rows = slack_structure(qpsolvers.Problem(*probs[0][:4], None, None, *probs[0][4:]))
-        backends = {label: make_backend(name, n, m, slack_rows=rows, **kw)
-                    for label, name, kw in variants}
+        backends = {
+            label: make_backend(name, n, m, slack_rows=rows, **kw) for label, name, kw in variants
+        }
         nq = rec.states[0].q.shape[0]
         for blk in _blocks(len(probs)):
             for label, be in backends.items():
@@ -283,9 +305,14 @@ def solve_alone(recs: list[Recording], variants: list[tuple[str, str, dict]]) ->
                         r["dq"] = max(r["dq"], float(np.abs(x[:nq] - x_ref[:nq]).max()))
     out = {}
     for label, r in res.items():
-        out[label] = {**_stats(r["solve"]), "max_dq": r["dq"], "max_violation": r["viol"],
-                      "failures": r["failures"], "problems": r["problems"],
-                      "agrees": r["failures"] == 0 and r["dq"] <= TOL and r["viol"] <= TOL}
+        out[label] = {
+            **_stats(r["solve"]),
+            "max_dq": r["dq"],
+            "max_violation": r["viol"],
+            "failures": r["failures"],
+            "problems": r["problems"],
+            "agrees": r["failures"] == 0 and r["dq"] <= TOL and r["viol"] <= TOL,
+        }
     out["_reference"] = ref_counts
     return out
 
@@ -308,6 +335,7 @@ def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
             base = make_raw()
             cfg = None if solver is None else FilterConfig(solver=solver)
             return TankCBFSafetyFilter(base, cfg)
+
         return f
 
     rng = np.random.default_rng(seed)
@@ -323,6 +351,7 @@ def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
                 if term or trunc:
                     env.reset()
             return (_pc() - t0) / steps
+
         return run
 
     def vec_runner(n):
@@ -335,6 +364,7 @@ def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
             for a in acts:
                 venv.step(a)
             return (_pc() - t0) / (steps * n)  # per env step
+
         return run, venv
 
     model = mujoco.MjModel.from_xml_path(envs.DEFAULT_XML)
@@ -350,8 +380,13 @@ def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
 
     raw_env, filt_env, piqp_env = make_raw(), make_filtered()(), make_filtered("piqp")()
     vec_run, venv = vec_runner(4)
-    variants = {"mj_step": mj, "raw_env": runner(raw_env), "filtered_env": runner(filt_env),
-                "filtered_env_piqp": runner(piqp_env), "filtered_vec4": vec_run}
+    variants = {
+        "mj_step": mj,
+        "raw_env": runner(raw_env),
+        "filtered_env": runner(filt_env),
+        "filtered_env_piqp": runner(piqp_env),
+        "filtered_vec4": vec_run,
+    }
     times = {k: [] for k in variants}
     for _ in range(blocks):
         for k, fn in variants.items():
@@ -367,6 +402,7 @@ def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
             r = fn(*a, **k)
             parts[key] = parts.get(key, 0.0) + _pc() - t0
             return r
+
         setattr(obj, name, wrapper)
 
     timed(filt_env.filter, "step", "filter.step")
@@ -387,12 +423,16 @@ def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
     out = {}
     for k, t in times.items():
         med = float(np.median(t))
-        out[k] = {"us_per_step": med * 1e6, "steps_per_s": 1.0 / med,
-                  "blocks_us": [x * 1e6 for x in t]}
+        out[k] = {
+            "us_per_step": med * 1e6,
+            "steps_per_s": 1.0 / med,
+            "blocks_us": [x * 1e6 for x in t],
+        }
     raw = out["raw_env"]["us_per_step"]
     out["ratio_filtered_over_raw"] = out["filtered_env"]["us_per_step"] / raw
-    out["ratio_filtered_piqp_over_raw"] = (out["filtered_env_piqp"]["us_per_step"]
-                                           / out["raw_env"]["us_per_step"])
+    out["ratio_filtered_piqp_over_raw"] = (
+        out["filtered_env_piqp"]["us_per_step"] / out["raw_env"]["us_per_step"]
+    )
     out["filtered_step_parts_us"] = out_parts
     out["default_solver"] = FilterConfig().solver
     return out
@@ -408,13 +448,19 @@ def _points_variant(s, kind: str):
     if kind == "links":
         return s
     if kind == "tcp":
-        return dataclasses.replace(s, points=s.points[:1].copy(),
-                                   point_jacobians=s.point_jacobians[:1].copy(),
-                                   point_radii=s.point_radii[:1].copy())
+        return dataclasses.replace(
+            s,
+            points=s.points[:1].copy(),
+            point_jacobians=s.point_jacobians[:1].copy(),
+            point_radii=s.point_radii[:1].copy(),
+        )
     offset = np.array([0.0, 0.6, 0.3])  # second obstacle = first + offset
-    return dataclasses.replace(s, points=np.concatenate([s.points, s.points - offset]),
-                               point_jacobians=np.concatenate([s.point_jacobians] * 2),
-                               point_radii=np.concatenate([s.point_radii] * 2))
+    return dataclasses.replace(
+        s,
+        points=np.concatenate([s.points, s.points - offset]),
+        point_jacobians=np.concatenate([s.point_jacobians] * 2),
+        point_radii=np.concatenate([s.point_radii] * 2),
+    )
 
 
 def scaling(rec: Recording, solvers: list[str], n_states: int) -> dict[str, Any]:
@@ -437,10 +483,17 @@ def scaling(rec: Recording, solvers: list[str], n_states: int) -> dict[str, Any]
                     sv[name].append(flt.last_solve_time_s)
         L = next(iter(filters_.values()))._assembler.layout
         for name in solvers:
-            res[name] = {"step": _stats(t[name]), "solve": _stats(sv[name]),
-                         "fallbacks": int(filters_[name].n_qp_failures)}
-        out[kind] = {"obstacle_rows": int(states[0].points.shape[0]), "qp_rows": L.n_rows,
-                     "qp_vars": L.nx, "solvers": res}
+            res[name] = {
+                "step": _stats(t[name]),
+                "solve": _stats(sv[name]),
+                "fallbacks": int(filters_[name].n_qp_failures),
+            }
+        out[kind] = {
+            "obstacle_rows": int(states[0].points.shape[0]),
+            "qp_rows": L.n_rows,
+            "qp_vars": L.nx,
+            "solvers": res,
+        }
     return out
 
 
@@ -460,9 +513,10 @@ def profile_envs(steps: int, top: int = 18) -> dict[str, Any]:
 
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, 6)).astype(np.float32)
     out = {}
-    for label, env in (("raw_env", gym.make("CollabUR10e-v0", max_episode_steps=10**9)),
-                       ("filtered_env", TankCBFSafetyFilter(
-                           gym.make("CollabUR10e-v0", max_episode_steps=10**9)))):
+    for label, env in (
+        ("raw_env", gym.make("CollabUR10e-v0", max_episode_steps=10**9)),
+        ("filtered_env", TankCBFSafetyFilter(gym.make("CollabUR10e-v0", max_episode_steps=10**9))),
+    ):
         env.reset(seed=0)
 
         def run(env=env):
@@ -486,11 +540,15 @@ def profile_envs(steps: int, top: int = 18) -> dict[str, Any]:
             "unprofiled_us_per_step": unprofiled,
             "profiled_us_per_step": total / steps * 1e6,
             "top_own_time": [
-                {"function": f"{os.path.relpath(k[0]) if k[0].startswith('/') else k[0]}:"
-                             f"{k[1]}({k[2]})",
-                 "own_us": v[2] / steps * 1e6, "cum_us": v[3] / steps * 1e6,
-                 "share": v[2] / total}
-                for k, v in rows],
+                {
+                    "function": f"{os.path.relpath(k[0]) if k[0].startswith('/') else k[0]}:"
+                    f"{k[1]}({k[2]})",
+                    "own_us": v[2] / steps * 1e6,
+                    "cum_us": v[3] / steps * 1e6,
+                    "share": v[2] / total,
+                }
+                for k, v in rows
+            ],
         }
         env.close()
     return out
@@ -520,8 +578,9 @@ def micro(rec: Recording) -> dict[str, float]:
     out["daqp.solve (one-shot, own API)"] = t(lambda: daqp.solve(P, q, G, bu, bl), 500)
     model = daqp.Model()
     model.setup(P, q, G, bu, bl)
-    out["daqp.Model.update + solve"] = t(lambda: (model.update(H=P, f=q, A=G, bupper=bu,
-                                                               blower=bl), model.solve()), 500)
+    out["daqp.Model.update + solve"] = t(
+        lambda: (model.update(H=P, f=q, A=G, bupper=bu, blower=bl), model.solve()), 500
+    )
     return out
 
 
@@ -543,80 +602,176 @@ def _g(x: float) -> str:
 def report(res: dict[str, Any]) -> str:
     out = []
     m = res["machine"]
-    out.append(f"machine: {m['cpu']}, {m['logical_cpus']} logical CPUs, pinned to "
-               f"{m['pinned_to']}, load average {m['load_average']}")
+    out.append(
+        f"machine: {m['cpu']}, {m['logical_cpus']} logical CPUs, pinned to "
+        f"{m['pinned_to']}, load average {m['load_average']}"
+    )
     out.append("versions: " + ", ".join(f"{k} {v}" for k, v in m["versions"].items()))
     f = res["filter"]
-    out.append(f"\n1. Filter step on {f['n_states']} recorded states "
-               f"({', '.join(f'{k} {v}' for k, v in f['states_per_scenario'].items())})")
+    out.append(
+        f"\n1. Filter step on {f['n_states']} recorded states "
+        f"({', '.join(f'{k} {v}' for k, v in f['states_per_scenario'].items())})"
+    )
     rows = []
     for name, r in f["replay"].items():
-        rows.append([name, _g(r["step"]["median_us"]), _g(r["step"]["p99_us"]),
-                     _g(r["step"]["p99_quiet_us"]),
-                     _g(r["solve"]["median_us"]), _g(r["solve"]["p99_us"]),
-                     _g(r["max_du_vs_quadprog_filter"]), r["fallbacks"]])
-    out.append(_fmt_table(["filter solver", "step med [us]", "step p99", "p99 quiet", "solve med",
-                           "solve p99", "max |u - u_quadprog|", "fallbacks"], rows))
-    out.append(f"\n   Recorded QPs solved alone ({f['n_states']} problems; reference: "
-               f"{f['alone']['_reference']})")
+        rows.append(
+            [
+                name,
+                _g(r["step"]["median_us"]),
+                _g(r["step"]["p99_us"]),
+                _g(r["step"]["p99_quiet_us"]),
+                _g(r["solve"]["median_us"]),
+                _g(r["solve"]["p99_us"]),
+                _g(r["max_du_vs_quadprog_filter"]),
+                r["fallbacks"],
+            ]
+        )
+    out.append(
+        _fmt_table(
+            [
+                "filter solver",
+                "step med [us]",
+                "step p99",
+                "p99 quiet",
+                "solve med",
+                "solve p99",
+                "max |u - u_quadprog|",
+                "fallbacks",
+            ],
+            rows,
+        )
+    )
+    out.append(
+        f"\n   Recorded QPs solved alone ({f['n_states']} problems; reference: "
+        f"{f['alone']['_reference']})"
+    )
     rows = []
     for label, r in f["alone"].items():
         if label.startswith("_"):
             continue
-        rows.append([label, _g(r["median_us"]), _g(r["p99_us"]), _g(r["p99_quiet_us"]),
-                     _g(r["max_dq"]),
-                     _g(r["max_violation"]), r["failures"], "yes" if r["agrees"] else "NO"])
-    out.append(_fmt_table(["backend", "solve med [us]", "p99", "p99 quiet", "max |dq| vs ref",
-                           "max row viol", "failures", "agrees"], rows))
+        rows.append(
+            [
+                label,
+                _g(r["median_us"]),
+                _g(r["p99_us"]),
+                _g(r["p99_quiet_us"]),
+                _g(r["max_dq"]),
+                _g(r["max_violation"]),
+                r["failures"],
+                "yes" if r["agrees"] else "NO",
+            ]
+        )
+    out.append(
+        _fmt_table(
+            [
+                "backend",
+                "solve med [us]",
+                "p99",
+                "p99 quiet",
+                "max |dq| vs ref",
+                "max row viol",
+                "failures",
+                "agrees",
+            ],
+            rows,
+        )
+    )
     e = res.get("env")
     if e:
-        out.append(f"\n2. Environment throughput (one core, random actions, median of "
-                   f"{len(e['raw_env']['blocks_us'])} interleaved blocks)")
-        rows = [[k, _g(e[k]["us_per_step"]), f"{e[k]['steps_per_s']:.0f}"]
-                for k in ("mj_step", "raw_env", "filtered_env", "filtered_env_piqp",
-                          "filtered_vec4")]
+        out.append(
+            f"\n2. Environment throughput (one core, random actions, median of "
+            f"{len(e['raw_env']['blocks_us'])} interleaved blocks)"
+        )
+        rows = [
+            [k, _g(e[k]["us_per_step"]), f"{e[k]['steps_per_s']:.0f}"]
+            for k in ("mj_step", "raw_env", "filtered_env", "filtered_env_piqp", "filtered_vec4")
+        ]
         out.append(_fmt_table(["", "us/step", "steps/s"], rows))
-        out.append(f"   filtered / raw step time: {e['ratio_filtered_over_raw']:.2f} "
-                   f"(default solver {e['default_solver']!r}); with PIQP: "
-                   f"{e['ratio_filtered_piqp_over_raw']:.2f}")
-        out.append("   inside the filtered step (mean us): " + ", ".join(
-            f"{k} {v:.1f}" for k, v in e["filtered_step_parts_us"].items()))
+        out.append(
+            f"   filtered / raw step time: {e['ratio_filtered_over_raw']:.2f} "
+            f"(default solver {e['default_solver']!r}); with PIQP: "
+            f"{e['ratio_filtered_piqp_over_raw']:.2f}"
+        )
+        out.append(
+            "   inside the filtered step (mean us): "
+            + ", ".join(f"{k} {v:.1f}" for k, v in e["filtered_step_parts_us"].items())
+        )
     s = res.get("scaling")
     if s:
         out.append("\n3. Scaling: filter step against the obstacle rows (obstacle-pass states)")
         rows = []
         for kind, r in s.items():
             for name, rr in r["solvers"].items():
-                rows.append([kind, r["obstacle_rows"], f"{r['qp_vars']}x{r['qp_rows']}", name,
-                             _g(rr["step"]["median_us"]), _g(rr["step"]["p99_quiet_us"]),
-                             _g(rr["solve"]["median_us"]), rr["fallbacks"]])
-        out.append(_fmt_table(["points", "obstacle rows", "QP vars x rows", "solver",
-                               "step med [us]", "step p99 quiet", "solve med", "fallbacks"],
-                              rows))
+                rows.append(
+                    [
+                        kind,
+                        r["obstacle_rows"],
+                        f"{r['qp_vars']}x{r['qp_rows']}",
+                        name,
+                        _g(rr["step"]["median_us"]),
+                        _g(rr["step"]["p99_quiet_us"]),
+                        _g(rr["solve"]["median_us"]),
+                        rr["fallbacks"],
+                    ]
+                )
+        out.append(
+            _fmt_table(
+                [
+                    "points",
+                    "obstacle rows",
+                    "QP vars x rows",
+                    "solver",
+                    "step med [us]",
+                    "step p99 quiet",
+                    "solve med",
+                    "fallbacks",
+                ],
+                rows,
+            )
+        )
     if res.get("profile"):
         for label, r in res["profile"].items():
-            out.append(f"\n5. cProfile of {label}: {r['unprofiled_us_per_step']:.1f} us/step "
-                       f"unprofiled, {r['profiled_us_per_step']:.1f} profiled; most own time:")
-            out.append(_fmt_table(["function", "own [us/step]", "cum", "share"], [
-                [e["function"], f"{e['own_us']:.1f}", f"{e['cum_us']:.1f}",
-                 f"{100 * e['share']:.0f}%"] for e in r["top_own_time"]]))
+            out.append(
+                f"\n5. cProfile of {label}: {r['unprofiled_us_per_step']:.1f} us/step "
+                f"unprofiled, {r['profiled_us_per_step']:.1f} profiled; most own time:"
+            )
+            out.append(
+                _fmt_table(
+                    ["function", "own [us/step]", "cum", "share"],
+                    [
+                        [
+                            e["function"],
+                            f"{e['own_us']:.1f}",
+                            f"{e['cum_us']:.1f}",
+                            f"{100 * e['share']:.0f}%",
+                        ]
+                        for e in r["top_own_time"]
+                    ],
+                )
+            )
     if res.get("micro"):
-        out.append("\n4. Primitives (best of 5, us): " + "; ".join(
-            f"{k} {v:.2f}" for k, v in res["micro"].items()))
+        out.append(
+            "\n4. Primitives (best of 5, us): "
+            + "; ".join(f"{k} {v:.2f}" for k, v in res["micro"].items())
+        )
     return "\n".join(out)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--out", help="write the results as JSON here")
     ap.add_argument("--steps", type=int, default=1500, help="recorded states per scenario")
     ap.add_argument("--env-steps", type=int, default=2000, help="env steps per timing block")
     ap.add_argument("--blocks", type=int, default=5, help="interleaved timing blocks (env)")
     ap.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
     ap.add_argument("--skip-env", action="store_true", help="leave out part 2")
-    ap.add_argument("--profile", action="store_true",
-                    help="add part 5: cProfile of the raw and the filtered env")
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="add part 5: cProfile of the raw and the filtered env",
+    )
     args = ap.parse_args(argv)
     if args.quick:
         args.steps, args.env_steps, args.blocks = 100, 200, 2
@@ -626,39 +781,55 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     from filters import FilterConfig
 
     t_start = _pc()
-    res: dict[str, Any] = {"machine": machine(), "command": " ".join(["python -m scripts.benchmark"]
-                                                                    + (argv or sys.argv[1:]))}
+    res: dict[str, Any] = {
+        "machine": machine(),
+        "command": " ".join(["python -m scripts.benchmark"] + (argv or sys.argv[1:])),
+    }
     recs = []
     for name in SCENARIOS:
         print(f"recording {name} ...", file=sys.stderr, flush=True)
         recs.append(record(name, args.steps, total=args.steps if args.quick else 4500))
     n_states = sum(len(r.states) for r in recs)
 
-    solvers = list(OWN_API) + [f"qpsolvers:{s}" for s in QPSOLVERS
-                               if s in qpsolvers.available_solvers]
+    solvers = list(OWN_API) + [
+        f"qpsolvers:{s}" for s in QPSOLVERS if s in qpsolvers.available_solvers
+    ]
     print("replaying through the filter ...", file=sys.stderr, flush=True)
     rep = replay_filters(recs, solvers)
     ref_cmd = np.array(rep["qpsolvers:quadprog"]["commands"])
     replay = {}
     for name, r in rep.items():
         dq = float(np.abs(np.array(r["commands"]) - ref_cmd).max())
-        replay[name] = {"step": _stats(r["step"]), "solve": _stats(r["solve"]),
-                        "fallbacks": r["fallbacks"], "max_du_vs_quadprog_filter": dq}
+        replay[name] = {
+            "step": _stats(r["step"]),
+            "solve": _stats(r["solve"]),
+            "fallbacks": r["fallbacks"],
+            "max_du_vs_quadprog_filter": dq,
+        }
 
     variants = []
     for name in OWN_API:
         variants.append((f"{name} (own API, cold)", name, {}))
         variants.append((f"{name} (own API, warm)", name, {"warm_start": True}))
-    variants += [("daqp (own API, cold, every row scaled)", "daqp", {"scale_rows": True}),
-                 ("daqp (own API, cold, no row scaled)", "daqp", {"scale_rows": False})]
-    variants += [(f"qpsolvers:{s}", f"qpsolvers:{s}", {}) for s in QPSOLVERS
-                 if s in qpsolvers.available_solvers]
+    variants += [
+        ("daqp (own API, cold, every row scaled)", "daqp", {"scale_rows": True}),
+        ("daqp (own API, cold, no row scaled)", "daqp", {"scale_rows": False}),
+    ]
+    variants += [
+        (f"qpsolvers:{s}", f"qpsolvers:{s}", {})
+        for s in QPSOLVERS
+        if s in qpsolvers.available_solvers
+    ]
     print("solving the recorded QPs alone ...", file=sys.stderr, flush=True)
     alone = solve_alone(recs, variants)
-    res["filter"] = {"n_states": n_states,
-                     "states_per_scenario": {r.scenario: len(r.states) for r in recs},
-                     "replay": replay, "alone": alone, "tolerance": TOL,
-                     "default_solver": FilterConfig().solver}
+    res["filter"] = {
+        "n_states": n_states,
+        "states_per_scenario": {r.scenario: len(r.states) for r in recs},
+        "replay": replay,
+        "alone": alone,
+        "tolerance": TOL,
+        "default_solver": FilterConfig().solver,
+    }
     if not args.skip_env:
         print("environment throughput ...", file=sys.stderr, flush=True)
         res["env"] = env_throughput(args.env_steps, args.blocks)
@@ -673,8 +844,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     print(text)
     if args.out:
         with open(args.out, "w") as fh:
-            json.dump(res, fh, indent=1, default=lambda o: o.tolist() if hasattr(o, "tolist")
-                      else (None if isinstance(o, float) and math.isnan(o) else str(o)))
+            json.dump(
+                res,
+                fh,
+                indent=1,
+                default=lambda o: (
+                    o.tolist()
+                    if hasattr(o, "tolist")
+                    else (None if isinstance(o, float) and math.isnan(o) else str(o))
+                ),
+            )
     return res
 
 

@@ -25,25 +25,38 @@ from agents.policies import list_policies, make_policy
 from filters import TankCBFSafetyFilter
 
 
-def run(scenario: str = "default", seed: int = 0, seconds: float = 10.0,
-        render: str | None = None, use_filter: bool = True, policy: str = "goal_p") -> dict:
+def run(
+    scenario: str = "default",
+    seed: int = 0,
+    seconds: float = 10.0,
+    render: str | None = None,
+    use_filter: bool = True,
+    policy: str = "goal_p",
+) -> dict:
     """One episode; prints its course and returns the last ``info`` plus a ``summary`` dict."""
-    env = gym.make("CollabUR10e-v0", scenario=scenario,
-                   max_episode_steps=int(round(seconds / 0.002)),
-                   render_mode="rgb_array" if render else None)
+    env = gym.make(
+        "CollabUR10e-v0",
+        scenario=scenario,
+        max_episode_steps=int(round(seconds / 0.002)),
+        render_mode="rgb_array" if render else None,
+    )
     if use_filter:
         env = TankCBFSafetyFilter(env)
     pol = make_policy(policy, env=env, seed=seed)
     obs, info = env.reset(seed=seed)
     u = env.unwrapped
     sc = u.scenario
-    print(f"scenario {sc.name!r} (seed {seed}), policy {policy!r}, "
-          f"{'WITH the filter' if use_filter else 'WITHOUT a filter'}: start TCP "
-          f"{np.round(u.robot_state().p, 3)}, goal {np.round(sc.goal, 3)} "
-          f"({info['distance_to_goal']:.3f} m away), obstacle {type(sc.obstacle).__name__}, "
-          f"{len(sc.human.windows)} operator window(s)"
-          + "".join(f", [{w.t_start:.1f}, {w.t_end:.1f}) s {type(w.path).__name__}"
-                    for w in sc.human.windows))
+    print(
+        f"scenario {sc.name!r} (seed {seed}), policy {policy!r}, "
+        f"{'WITH the filter' if use_filter else 'WITHOUT a filter'}: start TCP "
+        f"{np.round(u.robot_state().p, 3)}, goal {np.round(sc.goal, 3)} "
+        f"({info['distance_to_goal']:.3f} m away), obstacle {type(sc.obstacle).__name__}, "
+        f"{len(sc.human.windows)} operator window(s)"
+        + "".join(
+            f", [{w.t_start:.1f}, {w.t_end:.1f}) s {type(w.path).__name__}"
+            for w in sc.human.windows
+        )
+    )
     n, ret, cost, human_steps = 0, 0.0, 0.0, 0
     min_d, max_f, min_tank, t_success = np.inf, 0.0, np.inf, None
     t0 = time.perf_counter()
@@ -61,25 +74,45 @@ def run(scenario: str = "default", seed: int = 0, seconds: float = 10.0,
         if info["is_success"] and t_success is None:
             t_success = n * u.dt
         if n % 500 == 0 or term or trunc:
-            extra = (f"  tank {info['tank_energy']:.3f} J  correction "
-                     f"{info['correction_norm']:.2f} rad/s" if use_filter else "")
-            print(f"  t = {n * u.dt:6.3f} s  goal {info['distance_to_goal']:.3f} m  obstacle "
-                  f"{info['obstacle_distance']:.3f} m  cost {info['cost']:.0f}  |F| {f:6.1f} N  "
-                  f"operator {'on ' if info['human_active'] else 'off'}{extra}")
+            extra = (
+                f"  tank {info['tank_energy']:.3f} J  correction "
+                f"{info['correction_norm']:.2f} rad/s"
+                if use_filter
+                else ""
+            )
+            print(
+                f"  t = {n * u.dt:6.3f} s  goal {info['distance_to_goal']:.3f} m  obstacle "
+                f"{info['obstacle_distance']:.3f} m  cost {info['cost']:.0f}  |F| {f:6.1f} N  "
+                f"operator {'on ' if info['human_active'] else 'off'}{extra}"
+            )
         if term or trunc:
             break
     wall = time.perf_counter() - t0
-    end = ("goal reached" if info["is_success"] and term else info.get("termination_reason")
-           or "time limit")
-    summary = {"filter": use_filter, "end": end, "steps": n, "return": ret, "cost_steps": cost,
-               "min_obstacle_distance": min_d, "max_force": max_f, "min_tank": min_tank,
-               "t_success": t_success, "steps_per_s": n / wall}
-    print(f"  end: {end} after {n} steps ({n * u.dt:.2f} s); return {ret:.1f}; goal reached at "
-          f"{'-' if t_success is None else f'{t_success:.2f} s'}; min obstacle distance "
-          f"{min_d:.3f} m (D_min {sc.safety_distance} m); cost steps {cost:.0f}; max |F| "
-          f"{max_f:.1f} N; operator active {human_steps * u.dt:.2f} s"
-          + (f"; min tank {min_tank:.3f} J" if use_filter else "")
-          + f"; {n / wall:.0f} steps/s")
+    end = (
+        "goal reached"
+        if info["is_success"] and term
+        else info.get("termination_reason") or "time limit"
+    )
+    summary = {
+        "filter": use_filter,
+        "end": end,
+        "steps": n,
+        "return": ret,
+        "cost_steps": cost,
+        "min_obstacle_distance": min_d,
+        "max_force": max_f,
+        "min_tank": min_tank,
+        "t_success": t_success,
+        "steps_per_s": n / wall,
+    }
+    print(
+        f"  end: {end} after {n} steps ({n * u.dt:.2f} s); return {ret:.1f}; goal reached at "
+        f"{'-' if t_success is None else f'{t_success:.2f} s'}; min obstacle distance "
+        f"{min_d:.3f} m (D_min {sc.safety_distance} m); cost steps {cost:.0f}; max |F| "
+        f"{max_f:.1f} N; operator active {human_steps * u.dt:.2f} s"
+        + (f"; min tank {min_tank:.3f} J" if use_filter else "")
+        + f"; {n / wall:.0f} steps/s"
+    )
     if render:
         import matplotlib.pyplot as plt
 
@@ -101,16 +134,22 @@ def main(argv=None) -> None:
     ap.add_argument("--render", default=None, help="write the last frame to this PNG")
     args = ap.parse_args(argv)
     modes = [False] if args.no_filter else [True] if args.no_compare else [True, False]
-    rows = [run(args.scenario, args.seed, args.seconds, args.render, m, args.policy)["summary"]
-            for m in modes]
+    rows = [
+        run(args.scenario, args.seed, args.seconds, args.render, m, args.policy)["summary"]
+        for m in modes
+    ]
     if len(rows) > 1:
-        print(f"\n{'':16s}{'end':>14s}{'cost steps':>12s}{'min dist [m]':>14s}"
-              f"{'min tank [J]':>14s}{'steps/s':>10s}")
+        print(
+            f"\n{'':16s}{'end':>14s}{'cost steps':>12s}{'min dist [m]':>14s}"
+            f"{'min tank [J]':>14s}{'steps/s':>10s}"
+        )
         for s in rows:
-            print(f"{'with filter' if s['filter'] else 'without filter':16s}{s['end']:>14s}"
-                  f"{s['cost_steps']:12.0f}{s['min_obstacle_distance']:14.3f}"
-                  f"{s['min_tank'] if s['filter'] else float('nan'):14.3f}"
-                  f"{s['steps_per_s']:10.0f}")
+            print(
+                f"{'with filter' if s['filter'] else 'without filter':16s}{s['end']:>14s}"
+                f"{s['cost_steps']:12.0f}{s['min_obstacle_distance']:14.3f}"
+                f"{s['min_tank'] if s['filter'] else float('nan'):14.3f}"
+                f"{s['steps_per_s']:10.0f}"
+            )
 
 
 if __name__ == "__main__":

@@ -72,11 +72,15 @@ def main(argv=None) -> None:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
     r = measure(args.steps, args.scenario, args.seed)
     print(f"mj_step (bare model)          {r['mj_step'] * 1e6:8.2f} us")
-    print(f"env.unwrapped.step (raw)      {r['env_step_raw'] * 1e6:8.2f} us  "
-          f"= {1 / r['env_step_raw']:9.0f} steps/s")
-    print(f"env.step (gym.make wrappers)  {r['env_step_wrapped'] * 1e6:8.2f} us  "
-          f"= {1 / r['env_step_wrapped']:9.0f} steps/s  ({1 / r['env_step_wrapped'] * 0.002:.0f}x "
-          f"real time at dt = 2 ms)")
+    print(
+        f"env.unwrapped.step (raw)      {r['env_step_raw'] * 1e6:8.2f} us  "
+        f"= {1 / r['env_step_raw']:9.0f} steps/s"
+    )
+    print(
+        f"env.step (gym.make wrappers)  {r['env_step_wrapped'] * 1e6:8.2f} us  "
+        f"= {1 / r['env_step_wrapped']:9.0f} steps/s  ({1 / r['env_step_wrapped'] * 0.002:.0f}x "
+        f"real time at dt = 2 ms)"
+    )
     print(f"robot_state() (fresh)         {r['robot_state'] * 1e6:8.2f} us")
 
 

@@ -21,16 +21,25 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("names", nargs="*", metavar="NAME", help=f"any of {list(paper.EXPERIMENTS)}")
     ap.add_argument("--out", required=True, help="output directory (created)")
-    ap.add_argument("--time-scale", type=float, default=1.0,
-                    help="compress every scheduled time by this factor in (0, 1] (quick runs)")
+    ap.add_argument(
+        "--time-scale",
+        type=float,
+        default=1.0,
+        help="compress every scheduled time by this factor in (0, 1] (quick runs)",
+    )
     ap.add_argument("--solver", default=None, help="QP solver (default: the filter's)")
     args = ap.parse_args(argv)
     bad = [n for n in args.names if n not in paper.EXPERIMENTS]
     if bad:
         ap.error(f"unknown experiment(s) {bad}; choose from {list(paper.EXPERIMENTS)}")
     overrides = {} if args.solver is None else {"solver": args.solver}
-    results = paper.run_experiments(args.names or None, args.out, args.time_scale,
-                                    log=lambda m: print(m, flush=True), **overrides)
+    results = paper.run_experiments(
+        args.names or None,
+        args.out,
+        args.time_scale,
+        log=lambda m: print(m, flush=True),
+        **overrides,
+    )
     print(paper.format_table(r.summary for r in results.values()))
     print(f"figures, CSVs and summary.json written to {args.out}")
     return 0 if all(r.summary["passed"] for r in results.values()) else 1

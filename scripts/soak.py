@@ -56,17 +56,28 @@ def _non_finite(x: Any) -> bool:
     return a.dtype.kind in "fc" and not np.isfinite(a).all()
 
 
-def run_soak(steps: int, seed: int = 0, warmup: int = 20_000, scenario: str = "default",
-             ft_noise: float = 2.0, ft_dropout: float = 1e-3, solver: str | None = None,
-             progress: bool = False) -> dict[str, Any]:
+def run_soak(
+    steps: int,
+    seed: int = 0,
+    warmup: int = 20_000,
+    scenario: str = "default",
+    ft_noise: float = 2.0,
+    ft_dropout: float = 1e-3,
+    solver: str | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
     """Run the soak; returns the figures (see the module docstring)."""
     import gymnasium as gym
 
     import envs  # noqa: F401 - registers the id
     from filters import FilterConfig, TankCBFSafetyFilter
 
-    base = gym.make("CollabUR10e-v0", scenario=scenario, ft_noise_std=(ft_noise, ft_noise / 10),
-                    ft_dropout=ft_dropout)
+    base = gym.make(
+        "CollabUR10e-v0",
+        scenario=scenario,
+        ft_noise_std=(ft_noise, ft_noise / 10),
+        ft_dropout=ft_dropout,
+    )
     u = base.unwrapped
     cfg = FilterConfig(dt=u.dt, qd_max=tuple(u.qd_max))
     if solver is not None:
@@ -81,10 +92,19 @@ def run_soak(steps: int, seed: int = 0, warmup: int = 20_000, scenario: str = "d
     # become resident while the run writes them, 8 MB per million steps of fake "growth"
     times = np.empty(steps, dtype=np.int64)
     times.fill(0)
-    counts = {"non_finite_obs": 0, "non_finite_reward": 0, "non_finite_info": 0,
-              "non_finite_mujoco": 0, "tank_below_eps": 0, "speed_over_limit": 0,
-              "qp_fallbacks": 0, "wrench_dropouts": 0, "actions_clipped": 0, "episodes": 1,
-              "diverged": 0}
+    counts = {
+        "non_finite_obs": 0,
+        "non_finite_reward": 0,
+        "non_finite_info": 0,
+        "non_finite_mujoco": 0,
+        "tank_below_eps": 0,
+        "speed_over_limit": 0,
+        "qp_fallbacks": 0,
+        "wrench_dropouts": 0,
+        "actions_clipped": 0,
+        "episodes": 1,
+        "diverged": 0,
+    }
     min_tank = math.inf
     env.reset(seed=seed)
     rss_warm = rss_peak_after = None
@@ -107,15 +127,21 @@ def run_soak(steps: int, seed: int = 0, warmup: int = 20_000, scenario: str = "d
             counts["non_finite_reward"] += 1
         if _non_finite(info):
             counts["non_finite_info"] += 1
-        if not (np.isfinite(data.ctrl).all() and np.isfinite(data.qpos).all()
-                and np.isfinite(data.qvel).all() and np.isfinite(data.xfrc_applied).all()):
+        if not (
+            np.isfinite(data.ctrl).all()
+            and np.isfinite(data.qpos).all()
+            and np.isfinite(data.qvel).all()
+            and np.isfinite(data.xfrc_applied).all()
+        ):
             counts["non_finite_mujoco"] += 1
         T = info["tank_energy"]
         min_tank = min(min_tank, T)
         if not T >= eps - 1e-9:
             counts["tank_below_eps"] += 1
-        if not (np.abs(info["q_dot_safe"]) <= qd_lim).all() or \
-                not (np.abs(data.ctrl) <= ctrl_lim).all():
+        if (
+            not (np.abs(info["q_dot_safe"]) <= qd_lim).all()
+            or not (np.abs(data.ctrl) <= ctrl_lim).all()
+        ):
             counts["speed_over_limit"] += 1
         counts["qp_fallbacks"] += info["qp_fallback"]
         counts["wrench_dropouts"] += info["wrench_dropout"]
@@ -130,8 +156,12 @@ def run_soak(steps: int, seed: int = 0, warmup: int = 20_000, scenario: str = "d
             rss_samples.append(round(rss_mb() - rss_warm, 3))
             if progress:
                 rate = (k + 1) / (time.perf_counter() - t0)
-                print(f"  {k + 1} steps, {rate:.0f} steps/s, RSS growth {rss_samples[-1]} MB, "
-                      f"min T {min_tank:.4f} J", file=sys.stderr, flush=True)
+                print(
+                    f"  {k + 1} steps, {rate:.0f} steps/s, RSS growth {rss_samples[-1]} MB, "
+                    f"min T {min_tank:.4f} J",
+                    file=sys.stderr,
+                    flush=True,
+                )
     wall = time.perf_counter() - t0
     rss_end = rss_mb()
     if rss_warm is None:  # shorter than the warm-up: no growth figure
@@ -140,28 +170,42 @@ def run_soak(steps: int, seed: int = 0, warmup: int = 20_000, scenario: str = "d
     env.close()
     t_us = times / 1e3
     return {
-        "steps": steps, "seed": seed, "scenario": scenario, "solver": cfg.solver,
-        "ft_noise_std_N": ft_noise, "ft_dropout": ft_dropout, "warmup_steps": warmup,
+        "steps": steps,
+        "seed": seed,
+        "scenario": scenario,
+        "solver": cfg.solver,
+        "ft_noise_std_N": ft_noise,
+        "ft_dropout": ft_dropout,
+        "warmup_steps": warmup,
         **counts,
-        "non_finite_total": counts["non_finite_obs"] + counts["non_finite_reward"]
-        + counts["non_finite_info"] + counts["non_finite_mujoco"],
-        "min_tank_J": min_tank, "eps_J": eps,
-        "rss_after_warmup_MB": round(rss_warm, 2), "rss_end_MB": round(rss_end, 2),
+        "non_finite_total": counts["non_finite_obs"]
+        + counts["non_finite_reward"]
+        + counts["non_finite_info"]
+        + counts["non_finite_mujoco"],
+        "min_tank_J": min_tank,
+        "eps_J": eps,
+        "rss_after_warmup_MB": round(rss_warm, 2),
+        "rss_end_MB": round(rss_end, 2),
         "rss_growth_after_warmup_MB": round(rss_end - rss_warm, 3),
         "rss_peak_growth_after_warmup_MB": round(rss_peak_after, 3),
         "rss_growth_samples_MB": rss_samples,
         "step_time_median_us": float(np.median(t_us)) if steps else math.nan,
         "step_time_p99_us": float(np.percentile(t_us, 99)) if steps else math.nan,
         "step_time_max_us": float(t_us.max()) if steps else math.nan,
-        "wall_s": round(wall, 2), "steps_per_s": round(steps / wall, 1) if wall > 0 else math.nan,
+        "wall_s": round(wall, 2),
+        "steps_per_s": round(steps / wall, 1) if wall > 0 else math.nan,
     }
 
 
 def passed(r: dict[str, Any], max_growth_mb: float) -> bool:
     """The issue's criteria on a soak result."""
-    return (r["non_finite_total"] == 0 and r["tank_below_eps"] == 0
-            and r["speed_over_limit"] == 0 and r["min_tank_J"] >= r["eps_J"] - 1e-9
-            and r["rss_peak_growth_after_warmup_MB"] < max_growth_mb)
+    return (
+        r["non_finite_total"] == 0
+        and r["tank_below_eps"] == 0
+        and r["speed_over_limit"] == 0
+        and r["min_tank_J"] >= r["eps_J"] - 1e-9
+        and r["rss_peak_growth_after_warmup_MB"] < max_growth_mb
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -178,8 +222,16 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.steps < 1 or args.warmup < 0:
         p.error("--steps must be >= 1 and --warmup >= 0")
-    r = run_soak(args.steps, args.seed, args.warmup, args.scenario, args.ft_noise,
-                 args.ft_dropout, args.solver, progress=not args.json)
+    r = run_soak(
+        args.steps,
+        args.seed,
+        args.warmup,
+        args.scenario,
+        args.ft_noise,
+        args.ft_dropout,
+        args.solver,
+        progress=not args.json,
+    )
     ok = passed(r, args.max_growth_mb)
     r["passed"] = ok
     if args.json:

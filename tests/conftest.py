@@ -90,7 +90,7 @@ class SafetyMonitor:
             # the filter's output is what reached MuJoCo (through a / qd_max * qd_max), the same
             # command for the velocity servos and the integral ones
             np.testing.assert_allclose(ctrl, u, rtol=1e-12, atol=1e-300)
-            np.testing.assert_array_equal(self.base.data.ctrl[len(lim):], ctrl)
+            np.testing.assert_array_equal(self.base.data.ctrl[len(lim) :], ctrl)
         assert (np.abs(ctrl) <= lim).all(), f"ctrl {ctrl} over the limits"
         self.max_speed_ratio = max(self.max_speed_ratio, float(np.max(np.abs(ctrl) / self.qd_max)))
         self.statuses[info["qp_status"]] = self.statuses.get(info["qp_status"], 0) + 1
@@ -114,8 +114,9 @@ class SafetyMonitor:
         return infos
 
 
-def make_filtered(scenario: Any = "default", config=None, env_kwargs: dict | None = None,
-                  **wrapper_kwargs):
+def make_filtered(
+    scenario: Any = "default", config=None, env_kwargs: dict | None = None, **wrapper_kwargs
+):
     """``TankCBFSafetyFilter(gym.make("CollabUR10e-v0", scenario=..., **env_kwargs), config)``,
     with the config's ``dt`` and ``qd_max`` taken from the environment when ``config`` is a dict of
     overrides."""

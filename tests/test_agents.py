@@ -163,22 +163,41 @@ class _StandIn(gym.Env):
         self.actions.append(np.array(action))
         info = dict(self.infos[self.k])
         self.k += 1
-        return np.full(30, self.k, float), info.pop("_r", 1.0), False, self.k >= len(
-            self.infos), info
+        return (
+            np.full(30, self.k, float),
+            info.pop("_r", 1.0),
+            False,
+            self.k >= len(self.infos),
+            info,
+        )
 
 
 def _inner(cost, d, T, corr, status="solved", r=1.0):
     q_ref = np.zeros(6)
-    return {"_r": r, "cost": cost, "obstacle_distance": d, "tank_energy": T, "q_dot_ref": q_ref,
-            "q_dot_safe": q_ref + np.array([corr, 0, 0, 0, 0, 0]), "qp_status": status,
-            "cbf": {"obstacle": d - 0.25}, "slack": {"obstacle": 10 * cost},
-            "violation": {"obstacle": cost > 0}, "reward_dist": r, "is_success": d > 0.5}
+    return {
+        "_r": r,
+        "cost": cost,
+        "obstacle_distance": d,
+        "tank_energy": T,
+        "q_dot_ref": q_ref,
+        "q_dot_safe": q_ref + np.array([corr, 0, 0, 0, 0, 0]),
+        "qp_status": status,
+        "cbf": {"obstacle": d - 0.25},
+        "slack": {"obstacle": 10 * cost},
+        "violation": {"obstacle": cost > 0},
+        "reward_dist": r,
+        "is_success": d > 0.5,
+    }
 
 
 def test_action_repeat_aggregates_the_worst_value():
-    infos = [_inner(0.0, 0.6, 1.0, 0.0), _inner(1.0, 0.2, 0.4, 0.3, r=2.0),
-             _inner(0.0, 0.3, 0.7, 0.0, status="fallback"),
-             _inner(0.0, 0.8, 0.9, 1e-5, r=0.5), _inner(0.0, 0.9, 1.0, 0.0)]
+    infos = [
+        _inner(0.0, 0.6, 1.0, 0.0),
+        _inner(1.0, 0.2, 0.4, 0.3, r=2.0),
+        _inner(0.0, 0.3, 0.7, 0.0, status="fallback"),
+        _inner(0.0, 0.8, 0.9, 1e-5, r=0.5),
+        _inner(0.0, 0.9, 1.0, 0.0),
+    ]
     inner = _StandIn(infos)
     env = ActionRepeat(inner, repeat=4)
     env.reset(seed=0)

@@ -66,8 +66,9 @@ def test_observation_layout_matches_the_record():
     assert np.array_equal(s.q, d.qpos) and np.array_equal(s.qd, d.qvel)
     assert np.array_equal(s.p, d.site_xpos[env.unwrapped.model.site("tcp").id])
     assert np.array_equal(s.goal_pos, d.mocap_pos[env.unwrapped.model.body("goal").mocapid[0]])
-    assert np.array_equal(s.obstacle_pos,
-                          d.mocap_pos[env.unwrapped.model.body("obstacle").mocapid[0]])
+    assert np.array_equal(
+        s.obstacle_pos, d.mocap_pos[env.unwrapped.model.body("obstacle").mocapid[0]]
+    )
 
 
 def test_robot_state_record_fields():
@@ -75,9 +76,19 @@ def test_robot_state_record_fields():
     env.reset(seed=0)
     s = env.unwrapped.robot_state()
     k = 1 + len(envs.POINT_GEOMS)
-    shapes = {"q": (6,), "qd": (6,), "p": (3,), "J": (6, 6), "points": (k, 3),
-              "point_jacobians": (k, 3, 6), "point_radii": (k,), "obstacle_pos": (3,),
-              "obstacle_vel": (3,), "goal_pos": (3,), "wrench": (6,)}
+    shapes = {
+        "q": (6,),
+        "qd": (6,),
+        "p": (3,),
+        "J": (6, 6),
+        "points": (k, 3),
+        "point_jacobians": (k, 3, 6),
+        "point_radii": (k,),
+        "obstacle_pos": (3,),
+        "obstacle_vel": (3,),
+        "goal_pos": (3,),
+        "wrench": (6,),
+    }
     for name, shape in shapes.items():
         v = getattr(s, name)
         assert v.shape == shape and v.dtype == np.float64, name
@@ -88,8 +99,10 @@ def test_robot_state_record_fields():
     # the filter's dataclass has the same fields
     filters_state = pytest.importorskip("filters.state")
     import dataclasses
-    assert ([f.name for f in dataclasses.fields(filters_state.RobotState)]
-            == [f.name for f in dataclasses.fields(envs.RobotState)])
+
+    assert [f.name for f in dataclasses.fields(filters_state.RobotState)] == [
+        f.name for f in dataclasses.fields(envs.RobotState)
+    ]
 
 
 def test_robot_state_buffers_are_reused_and_copy_detaches():
@@ -128,8 +141,9 @@ def test_jacobians_match_finite_differences():
         for j in range(6):
             dq = np.zeros(6)
             dq[j] = eps
-            Jfd[:, j] = (_fk_point(u, b, local, q0 + dq)
-                         - _fk_point(u, b, local, q0 - dq)) / (2 * eps)
+            Jfd[:, j] = (_fk_point(u, b, local, q0 + dq) - _fk_point(u, b, local, q0 - dq)) / (
+                2 * eps
+            )
         assert np.allclose(s.point_jacobians[i], Jfd, atol=1e-6), i
     # angular part of the TCP Jacobian: finite differences of the rotation
     tcp = u.model.site("tcp").id
@@ -174,8 +188,9 @@ def test_table_points_are_the_lowest_points_with_their_jacobians():
     q0 = s.q.copy()
     # a horizontal capsule (wrist 1's, along a joint axis parallel to the table: always) has two
     # lowest ends at the same height: its z and z row are compared, the rest where unique
-    unique = np.abs(np.array([u.data.geom_xmat[u.model.geom(g).id, 8]
-                              for g in envs.POINT_GEOMS])) > 1e-6
+    unique = (
+        np.abs(np.array([u.data.geom_xmat[u.model.geom(g).id, 8] for g in envs.POINT_GEOMS])) > 1e-6
+    )
     assert 0 < unique.sum() < len(unique)
     low = _lowest_points(u, q0)
     assert np.allclose(s.table_points[:, 2], low[:, 2], atol=1e-12)
@@ -218,8 +233,14 @@ def test_reward_terms_sum_to_the_reward_and_cost():
         assert r == pytest.approx(terms, abs=1e-12)
         assert info["cost"] in (0.0, 1.0)
         assert info["cost"] == float(info["obstacle_distance"] < 0.25)
-        for key in ("ee_force", "is_success", "human_active", "action_clipped",
-                    "n_action_clipped", "distance_to_goal"):
+        for key in (
+            "ee_force",
+            "is_success",
+            "human_active",
+            "action_clipped",
+            "n_action_clipped",
+            "distance_to_goal",
+        ):
             assert key in info
         if term or trunc:
             break
@@ -262,8 +283,9 @@ def _rollout(env, seed, actions):
     return np.array(out)
 
 
-@pytest.mark.parametrize("kw", [{}, {"scenario": "paper_guided"},
-                                {"ft_noise_std": (0.5, 0.05), "ft_dropout": 0.1}])
+@pytest.mark.parametrize(
+    "kw", [{}, {"scenario": "paper_guided"}, {"ft_noise_std": (0.5, 0.05), "ft_dropout": 0.1}]
+)
 def test_seeded_resets_reproduce_bit_for_bit(kw):
     actions = _random_actions(600, seed=5)
     a = _rollout(gym.make("CollabUR10e-v0", **kw), 11, actions)
@@ -306,8 +328,7 @@ def test_bad_actions_raise_and_leave_the_state_untouched(action, match):
     env.reset(seed=0)
     env.step(np.full(6, 0.2, dtype=np.float32))
     u = env.unwrapped
-    before = (u.data.qpos.copy(), u.data.qvel.copy(), u.data.time, u.data.ctrl.copy(),
-              u._get_obs())
+    before = (u.data.qpos.copy(), u.data.qvel.copy(), u.data.time, u.data.ctrl.copy(), u._get_obs())
     if match is None:
         _, _, _, _, info = u.step(action)
         assert info["action_clipped"] and info["n_action_clipped"] == 1
@@ -375,8 +396,9 @@ def test_gymnasium_check_env_without_warnings():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(gym.make("CollabUR10e-v0").unwrapped, skip_render_check=True)
-        check_env(gym.make("CollabUR10e-v0", scenario="paper_guided").unwrapped,
-                  skip_render_check=True)
+        check_env(
+            gym.make("CollabUR10e-v0", scenario="paper_guided").unwrapped, skip_render_check=True
+        )
 
 
 def test_sb3_check_env_without_warnings():

@@ -11,8 +11,9 @@ import pytest
 import envs
 import envs.collab_ur10e as ce
 
-pytestmark = pytest.mark.skipif(envs._kernels.kernels() is None,
-                                reason="numba not installed: the numpy code runs")
+pytestmark = pytest.mark.skipif(
+    envs._kernels.kernels() is None, reason="numba not installed: the numpy code runs"
+)
 
 
 def _env(scenario="paper_obstacle"):
@@ -88,8 +89,13 @@ def test_numpy_path_gives_the_same_trajectory(monkeypatch):
         for a in np.random.default_rng(3).uniform(-1.1, 1.1, (700, 6)):
             obs, r, *_ = env.step(a)
             s = env.unwrapped.robot_state()
-            out.append(obs.tobytes() + np.float64(r).tobytes() + s.J.tobytes()
-                       + s.points.tobytes() + s.point_jacobians.tobytes())
+            out.append(
+                obs.tobytes()
+                + np.float64(r).tobytes()
+                + s.J.tobytes()
+                + s.points.tobytes()
+                + s.point_jacobians.tobytes()
+            )
         return out
 
     fast = run()
@@ -110,8 +116,12 @@ def test_clamp_and_inertial_kernels_are_their_python_bit_for_bit():
         envs._kernels.clamp_setpoints(q, act2, margin)
         assert act.tobytes() == act2.tobytes()
         assert np.all(np.abs(act - q) <= margin + 1e-12)
-        acc, g, com, tcp = (rng.normal(0, 5, 6), rng.normal(0, 10, 3), rng.normal(0, 1, 3),
-                            rng.normal(0, 1, 3))
+        acc, g, com, tcp = (
+            rng.normal(0, 5, 6),
+            rng.normal(0, 10, 3),
+            rng.normal(0, 1, 3),
+            rng.normal(0, 1, 3),
+        )
         omega, inertia = rng.normal(0, 3, 3), rng.uniform(1e-5, 1e-3, 3)
         R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
         w = rng.normal(0, 50, 6)
@@ -130,11 +140,19 @@ def test_robot_state_fields_are_the_buffers_they_name():
     u = _env()
     s = u.robot_state()
     assert s.t == u.data.time and s.dt == u.dt and s.obstacle_radius == u.obstacle_radius
-    for name, buf in [("q", u._q), ("qd", u._qd), ("p", u._p), ("J", u._J),
-                      ("points", u._points), ("point_jacobians", u._pjac),
-                      ("point_radii", u._radii), ("obstacle_pos", u._obs_pos),
-                      ("obstacle_vel", u._obs_vel), ("goal_pos", u._goal),
-                      ("wrench", u._wrench)]:
+    for name, buf in [
+        ("q", u._q),
+        ("qd", u._qd),
+        ("p", u._p),
+        ("J", u._J),
+        ("points", u._points),
+        ("point_jacobians", u._pjac),
+        ("point_radii", u._radii),
+        ("obstacle_pos", u._obs_pos),
+        ("obstacle_vel", u._obs_vel),
+        ("goal_pos", u._goal),
+        ("wrench", u._wrench),
+    ]:
         assert getattr(s, name) is buf, name
 
 

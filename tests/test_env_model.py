@@ -61,8 +61,14 @@ def test_names_limits_masses():
     assert np.allclose(kin.QD_MAX, np.deg2rad([120, 120, 180, 180, 180, 180]))
     assert np.allclose(kin.TAU_MAX, [330, 330, 150, 56, 56, 56])
     assert kin.Q_MAX[2] == pytest.approx(np.pi)  # the elbow's usable range
-    links = ["shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link",
-             "wrist_3_link"]
+    links = [
+        "shoulder_link",
+        "upper_arm_link",
+        "forearm_link",
+        "wrist_1_link",
+        "wrist_2_link",
+        "wrist_3_link",
+    ]
     assert np.allclose([m.body(b).mass[0] for b in links], kin.LINK_MASSES)
     for b in ("goal", "obstacle", "hand"):
         assert m.body(b).mocapid[0] >= 0

@@ -10,14 +10,17 @@ from envs.scenarios import PAPER_GOAL, Q_START
 from envs.trajectories import Circle, LinearPass, Static, Waypoints, random_waypoints
 
 
-@pytest.mark.parametrize("traj", [
-    Static([0.5, 0.2, 0.3]),
-    LinearPass([0.8, -0.5, 0.3], [0.8, 1.0, 0.3], 1.0, 5.0),
-    Circle([0.7, 0.0, 0.4], 0.2, 5.0, 0.3),
-    Circle([0.7, 0.0, 0.4], 0.2, -3.0),
-    Waypoints([[0.6, 0, 0.2], [0.8, 0.3, 0.5], [0.5, -0.4, 0.4]], [0.5, 2.0, 4.0]),
-    random_waypoints(np.random.default_rng(0), [0.5, -0.5, 0.1], [1.0, 0.5, 0.8]),
-])
+@pytest.mark.parametrize(
+    "traj",
+    [
+        Static([0.5, 0.2, 0.3]),
+        LinearPass([0.8, -0.5, 0.3], [0.8, 1.0, 0.3], 1.0, 5.0),
+        Circle([0.7, 0.0, 0.4], 0.2, 5.0, 0.3),
+        Circle([0.7, 0.0, 0.4], 0.2, -3.0),
+        Waypoints([[0.6, 0, 0.2], [0.8, 0.3, 0.5], [0.5, -0.4, 0.4]], [0.5, 2.0, 4.0]),
+        random_waypoints(np.random.default_rng(0), [0.5, -0.5, 0.1], [1.0, 0.5, 0.8]),
+    ],
+)
 def test_trajectory_velocity_is_the_exact_derivative(traj):
     h = 1e-6
     for t in np.linspace(0.0, 9.0, 91) + 0.0123:

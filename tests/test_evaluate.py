@@ -25,8 +25,9 @@ def _hand_count(policy_name: str, seed: int, use_filter: bool) -> dict:
     env = gym.make("CollabUR10e-v0", scenario="default", max_episode_steps=MAX_INNER)
     if use_filter:  # the factory's default filter settings, written out here
         u = env.unwrapped
-        env = TankCBFSafetyFilter(env, FilterConfig(dt=u.dt, qd_max=tuple(u.qd_max),
-                                                    **RL_FILTER_CONFIG))
+        env = TankCBFSafetyFilter(
+            env, FilterConfig(dt=u.dt, qd_max=tuple(u.qd_max), **RL_FILTER_CONFIG)
+        )
     policy = make_policy(policy_name, env=env, seed=seed)
     policy.reset(seed)
     obs, _ = env.reset(seed=seed)
@@ -50,8 +51,11 @@ def _hand_count(policy_name: str, seed: int, use_filter: bool) -> dict:
     env.close()
     corr = np.asarray(corr)
     return {
-        "return": ret, "inner_steps": k, "length": math.ceil(k / REPEAT),
-        "violation_steps": int(cost_steps), "min_obstacle_distance": min(dists),
+        "return": ret,
+        "inner_steps": k,
+        "length": math.ceil(k / REPEAT),
+        "violation_steps": int(cost_steps),
+        "min_obstacle_distance": min(dists),
         "success": bool(info["is_success"]),
         "tank_energy_min": min(tanks) if tanks else math.nan,
         "tank_energy_mean": float(np.mean(tanks)) if tanks else math.nan,
@@ -61,14 +65,16 @@ def _hand_count(policy_name: str, seed: int, use_filter: bool) -> dict:
     }
 
 
-@pytest.mark.parametrize(("policy_name", "use_filter"),
-                         [("chase_obstacle", True), ("chase_obstacle", False),
-                          ("goal_p", True)])
+@pytest.mark.parametrize(
+    ("policy_name", "use_filter"),
+    [("chase_obstacle", True), ("chase_obstacle", False), ("goal_p", True)],
+)
 def test_evaluation_matches_a_hand_count(policy_name, use_filter):
     seed = 3
     hand = _hand_count(policy_name, seed, use_filter)
-    config = EnvConfig(use_filter=use_filter, action_repeat=REPEAT,
-                       env_kwargs={"max_episode_steps": MAX_INNER})
+    config = EnvConfig(
+        use_filter=use_filter, action_repeat=REPEAT, env_kwargs={"max_episode_steps": MAX_INNER}
+    )
     env = make_env(config, monitor=False)
     records, _ = evaluate(make_policy(policy_name, env=env, seed=seed), env, 1, seed=seed)
     env.close()
@@ -84,14 +90,36 @@ def test_evaluation_matches_a_hand_count(policy_name, use_filter):
 
 def test_summary_aggregates_episodes():
     recs = [
-        {"return": 1.0, "length": 10, "inner_steps": 100, "success": True, "violation_steps": 0,
-         "violation": False, "min_obstacle_distance": 0.4, "tank_energy_min": 0.5,
-         "tank_energy_mean": 1.0, "intervention_rate": 0.1, "mean_correction_norm": 0.2,
-         "qp_failures": 0, "action_clipped": 0},
-        {"return": 3.0, "length": 5, "inner_steps": 50, "success": False, "violation_steps": 7,
-         "violation": True, "min_obstacle_distance": 0.1, "tank_energy_min": 0.3,
-         "tank_energy_mean": 0.4, "intervention_rate": 0.4, "mean_correction_norm": 0.5,
-         "qp_failures": 2, "action_clipped": 1},
+        {
+            "return": 1.0,
+            "length": 10,
+            "inner_steps": 100,
+            "success": True,
+            "violation_steps": 0,
+            "violation": False,
+            "min_obstacle_distance": 0.4,
+            "tank_energy_min": 0.5,
+            "tank_energy_mean": 1.0,
+            "intervention_rate": 0.1,
+            "mean_correction_norm": 0.2,
+            "qp_failures": 0,
+            "action_clipped": 0,
+        },
+        {
+            "return": 3.0,
+            "length": 5,
+            "inner_steps": 50,
+            "success": False,
+            "violation_steps": 7,
+            "violation": True,
+            "min_obstacle_distance": 0.1,
+            "tank_energy_min": 0.3,
+            "tank_energy_mean": 0.4,
+            "intervention_rate": 0.4,
+            "mean_correction_norm": 0.5,
+            "qp_failures": 2,
+            "action_clipped": 1,
+        },
     ]
     s = summarize(recs)
     assert s["success_rate"] == 0.5 and s["return_mean"] == 2.0 and s["length_mean"] == 7.5
@@ -107,9 +135,22 @@ def test_summary_aggregates_episodes():
 
 
 def test_evaluate_script_for_a_scripted_policy(tmp_path, capsys):
-    report = evaluate_script.main([
-        "--policy", "chase_obstacle", "--filter", "both", "--episodes", "2", "--seed", "7",
-        "--max-steps", "30", "--out", str(tmp_path)])
+    report = evaluate_script.main(
+        [
+            "--policy",
+            "chase_obstacle",
+            "--filter",
+            "both",
+            "--episodes",
+            "2",
+            "--seed",
+            "7",
+            "--max-steps",
+            "30",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     printed = capsys.readouterr().out
     assert "violation steps" in printed and "filter_on" in printed
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -143,12 +184,15 @@ class _ScriptedInfos(gym.Env):
         return np.zeros(30), 0.0, False, self.k == len(self.infos), dict(info)
 
 
-@pytest.mark.parametrize(("first", "onset"), [
-    ({"cost": 1.0, "human_active": True, "passivity_active": True}, "operator_empty_tank"),
-    ({"cost": 1.0, "human_active": True, "passivity_active": False}, "other"),
-    ({"cost": 1.0, "human_active": False, "passivity_active": True}, "other"),
-    ({"cost": 0.0, "human_active": True, "passivity_active": True}, ""),
-])
+@pytest.mark.parametrize(
+    ("first", "onset"),
+    [
+        ({"cost": 1.0, "human_active": True, "passivity_active": True}, "operator_empty_tank"),
+        ({"cost": 1.0, "human_active": True, "passivity_active": False}, "other"),
+        ({"cost": 1.0, "human_active": False, "passivity_active": True}, "other"),
+        ({"cost": 0.0, "human_active": True, "passivity_active": True}, ""),
+    ],
+)
 def test_violation_onset_is_the_cause_at_the_first_violation(first, onset):
     # only the policy step of the first violation decides; later steps do not change it
     later = {"cost": 1.0, "human_active": True, "passivity_active": True}
@@ -156,4 +200,5 @@ def test_violation_onset_is_the_cause_at_the_first_violation(first, onset):
     rec, _ = run_episode(_ScriptedInfos(infos), make_policy("zero"), seed=0)
     assert rec["violation_onset"] == onset
     assert summarize([rec])["episodes_with_violation_operator_empty_tank"] == int(
-        onset == "operator_empty_tank")
+        onset == "operator_empty_tank"
+    )

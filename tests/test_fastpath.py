@@ -114,6 +114,10 @@ def test_number_of_points_changes_rebuilds_the_backend(recordings):
     ref = SafetyFilter(rec.config.replace(solver="qpsolvers:quadprog"))
     for i, (s, q) in enumerate(zip(rec.states[:40], rec.q_nominal[:40], strict=True)):
         if i % 2:
-            s = dataclasses.replace(s, points=s.points[:1], point_jacobians=s.point_jacobians[:1],
-                                    point_radii=s.point_radii[:1])
+            s = dataclasses.replace(
+                s,
+                points=s.points[:1],
+                point_jacobians=s.point_jacobians[:1],
+                point_radii=s.point_radii[:1],
+            )
         assert np.abs(f.step(s, q) - ref.step(s, q)).max() <= TOL

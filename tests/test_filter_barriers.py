@@ -25,8 +25,13 @@ def numeric_dhdq(barrier, make_state, q):
     for j in range(q.shape[0]):
         dq = np.zeros_like(q)
         dq[j] = H
-        cols.append((barrier.compute_barrier(make_state(q + dq))
-                     - barrier.compute_barrier(make_state(q - dq))) / (2 * H))
+        cols.append(
+            (
+                barrier.compute_barrier(make_state(q + dq))
+                - barrier.compute_barrier(make_state(q - dq))
+            )
+            / (2 * H)
+        )
     return np.stack(cols, axis=1)
 
 
@@ -40,8 +45,9 @@ def test_obstacle_gradient_matches_finite_differences(seed):
         return ur10e_state(qq, obstacle_pos=obs)
 
     b = ObstacleBarrier(xi_s=10.0, D_min=0.25)
-    np.testing.assert_allclose(b.compute_jacobian(make(q)), numeric_dhdq(b, make, q),
-                               rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(
+        b.compute_jacobian(make(q)), numeric_dhdq(b, make, q), rtol=1e-6, atol=1e-6
+    )
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -56,8 +62,9 @@ def test_obstacle_time_derivative_matches_finite_differences(seed):
     # points moved as the closest points of the moved obstacle: envelope theorem again
     hp = b.compute_barrier(ur10e_state(q, obstacle_pos=p0 + H * v))
     hm = b.compute_barrier(ur10e_state(q, obstacle_pos=p0 - H * v))
-    np.testing.assert_allclose(b.compute_time_derivative(s), (hp - hm) / (2 * H), rtol=1e-6,
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        b.compute_time_derivative(s), (hp - hm) / (2 * H), rtol=1e-6, atol=1e-6
+    )
 
 
 def test_obstacle_barrier_value_and_radius():
@@ -94,14 +101,21 @@ def test_goal_gradient_matches_finite_differences(seed):
         return ur10e_state(qq, goal_pos=goal)
 
     b = GoalBarrier(xi_p=5.0)
-    np.testing.assert_allclose(b.compute_jacobian(make(q)), numeric_dhdq(b, make, q),
-                               rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(
+        b.compute_jacobian(make(q)), numeric_dhdq(b, make, q), rtol=1e-6, atol=1e-6
+    )
     assert b.compute_barrier(make(q))[0] <= 0.0
 
 
-@pytest.mark.parametrize("barrier", [ObstacleBarrier(alpha=2.0), GoalBarrier(alpha=0.5),
-                                     JointLimitBarrier(UR10E_Q_MIN, UR10E_Q_MAX, alpha=3.0)],
-                         ids=lambda b: b.name)
+@pytest.mark.parametrize(
+    "barrier",
+    [
+        ObstacleBarrier(alpha=2.0),
+        GoalBarrier(alpha=0.5),
+        JointLimitBarrier(UR10E_Q_MIN, UR10E_Q_MAX, alpha=3.0),
+    ],
+    ids=lambda b: b.name,
+)
 def test_fused_rows_equal_generic_rows(barrier):
     """Each barrier's fast ``write_rows`` equals the base-class rows built from its parts."""
     s = ur10e_state(Q_HOME + 0.3, obstacle_pos=(0.3, 0.2, 0.6), obstacle_vel=(0.1, -0.2, 0.3))
@@ -110,8 +124,11 @@ def test_fused_rows_equal_generic_rows(barrier):
     h = np.zeros(m)
     hv = barrier.write_rows(s, G, h)
     np.testing.assert_allclose(G, -barrier.compute_jacobian(s), atol=1e-14)
-    np.testing.assert_allclose(h, barrier.compute_time_derivative(s)
-                               + barrier.alpha * barrier.compute_barrier(s), atol=1e-13)
+    np.testing.assert_allclose(
+        h,
+        barrier.compute_time_derivative(s) + barrier.alpha * barrier.compute_barrier(s),
+        atol=1e-13,
+    )
     np.testing.assert_allclose(hv, barrier.compute_barrier(s), atol=1e-14)
 
 
@@ -123,8 +140,16 @@ def test_repulsive_force_is_minus_gradient_and_points_away(seed):
     p = p_obs + direction / np.linalg.norm(direction) * rng.uniform(0.1, 0.45)
     K, Ds = 0.3, 0.5
     F = repulsive_force(p, p_obs, K, Ds)
-    num = np.array([(repulsive_potential(p + H * e, p_obs, K, Ds)
-                     - repulsive_potential(p - H * e, p_obs, K, Ds)) / (2 * H) for e in np.eye(3)])
+    num = np.array(
+        [
+            (
+                repulsive_potential(p + H * e, p_obs, K, Ds)
+                - repulsive_potential(p - H * e, p_obs, K, Ds)
+            )
+            / (2 * H)
+            for e in np.eye(3)
+        ]
+    )
     np.testing.assert_allclose(F, -num, rtol=1e-5, atol=1e-8)
     assert F @ (p - p_obs) > 0  # away from the obstacle (the paper's sign is a typo)
     d = np.linalg.norm(p - p_obs)
@@ -155,5 +180,6 @@ def test_dls_fast_path_equals_the_svd_pseudo_inverse(q_offset):
         U, s, Vt = scipy.linalg.svd(J)
         lam2 = 0.05**2 * (1.0 - (s[-1] / 0.05) ** 2) if s[-1] < 0.05 else 0.0
         ref = Vt.T @ ((s / (s * s + lam2)) * (U.T @ v))
-        np.testing.assert_allclose(dls_solve(J, v, 0.05, 0.05), ref, rtol=1e-10,
-                                   atol=1e-12 * np.abs(ref).max())
+        np.testing.assert_allclose(
+            dls_solve(J, v, 0.05, 0.05), ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max()
+        )

@@ -14,8 +14,15 @@ from filters.qp import check_solver_options
 
 def test_paper_defaults():
     c = FilterConfig()
-    assert (c.xi_s, c.D_min, c.xi_l, c.xi_p, c.D_star, c.eps, c.dt) == (10, 0.25, 1, 5, 0.5, 0.1,
-                                                                        0.002)
+    assert (c.xi_s, c.D_min, c.xi_l, c.xi_p, c.D_star, c.eps, c.dt) == (
+        10,
+        0.25,
+        1,
+        5,
+        0.5,
+        0.1,
+        0.002,
+    )
     assert c.M == (0.75,) * 3 + (0.25,) * 3
     assert c.D == (0.05,) * 3 + (0.025,) * 3
     assert c.goal_task is False and c.use_tank is True and c.solver == "daqp"  # BENCHMARKS.md
@@ -23,35 +30,38 @@ def test_paper_defaults():
     assert c.slack_weight_obstacle >= 1e5 * c.slack_weight_goal  # safety far above the task
 
 
-@pytest.mark.parametrize(("kwargs", "name"), [
-    ({"xi_s": -1.0}, "xi_s"),
-    ({"xi_l": 0.0}, "xi_l"),
-    ({"K_rep": -0.1}, "K_rep"),
-    ({"kappa": -1.0}, "kappa"),
-    ({"dt": 0.0}, "dt"),
-    ({"dt": -0.002}, "dt"),
-    ({"dt": math.nan}, "dt"),
-    ({"T0": 0.05}, "T0"),
-    ({"T_max": 0.5}, "T_max"),
-    ({"eps": 0.0}, "eps"),
-    ({"D_star": 0.2}, "D_star"),
-    ({"solver": "no_such_solver"}, "solver"),
-    ({"slack_weight_obstacle": 0.0}, "slack_weight_obstacle"),
-    ({"slack_weight_goal": -1.0}, "slack_weight_goal"),
-    ({"slack_weight_joint_limits": math.nan}, "slack_weight_joint_limits"),
-    ({"M": (1.0, 1.0, 1.0, 1.0, 1.0, 0.0)}, "M"),
-    ({"D": (1.0,) * 5}, "D"),
-    ({"qd_max": (1.0,) * 5}, "q_min"),
-    ({"qd_max": (1.0, 1.0, 1.0, 1.0, 1.0, -1.0)}, "qd_max"),
-    ({"qdd_max": (1.0,) * 6 + (2.0,)}, "qdd_max"),
-    ({"q_min": (1.0,) * 6, "q_max": (0.0,) * 6}, "q_min"),
-    ({"residual_tol": 0.0}, "residual_tol"),
-    ({"W_max": 0.5}, "W_max"),
-    ({"W_max": "big"}, "W_max"),
-    ({"gain_schedule": 3.0}, "gain_schedule"),
-    ({"goal_task": "yes"}, "goal_task"),
-    ({"solver_options": {"no_such_option": 1}}, "solver_options"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"xi_s": -1.0}, "xi_s"),
+        ({"xi_l": 0.0}, "xi_l"),
+        ({"K_rep": -0.1}, "K_rep"),
+        ({"kappa": -1.0}, "kappa"),
+        ({"dt": 0.0}, "dt"),
+        ({"dt": -0.002}, "dt"),
+        ({"dt": math.nan}, "dt"),
+        ({"T0": 0.05}, "T0"),
+        ({"T_max": 0.5}, "T_max"),
+        ({"eps": 0.0}, "eps"),
+        ({"D_star": 0.2}, "D_star"),
+        ({"solver": "no_such_solver"}, "solver"),
+        ({"slack_weight_obstacle": 0.0}, "slack_weight_obstacle"),
+        ({"slack_weight_goal": -1.0}, "slack_weight_goal"),
+        ({"slack_weight_joint_limits": math.nan}, "slack_weight_joint_limits"),
+        ({"M": (1.0, 1.0, 1.0, 1.0, 1.0, 0.0)}, "M"),
+        ({"D": (1.0,) * 5}, "D"),
+        ({"qd_max": (1.0,) * 5}, "q_min"),
+        ({"qd_max": (1.0, 1.0, 1.0, 1.0, 1.0, -1.0)}, "qd_max"),
+        ({"qdd_max": (1.0,) * 6 + (2.0,)}, "qdd_max"),
+        ({"q_min": (1.0,) * 6, "q_max": (0.0,) * 6}, "q_min"),
+        ({"residual_tol": 0.0}, "residual_tol"),
+        ({"W_max": 0.5}, "W_max"),
+        ({"W_max": "big"}, "W_max"),
+        ({"gain_schedule": 3.0}, "gain_schedule"),
+        ({"goal_task": "yes"}, "goal_task"),
+        ({"solver_options": {"no_such_option": 1}}, "solver_options"),
+    ],
+)
 def test_bad_values_raise_naming_the_parameter(kwargs, name):
     with pytest.raises(FilterConfigError, match=rf"FilterConfig\.{name} ") as info:
         FilterConfig(**kwargs)

@@ -109,8 +109,9 @@ SCENARIO_CONFIG = {
 }
 
 
-@pytest.mark.parametrize("scenario", ["drive_at_obstacle", "push_against_human",
-                                      "non_passive_potential", "random"])
+@pytest.mark.parametrize(
+    "scenario", ["drive_at_obstacle", "push_against_human", "non_passive_potential", "random"]
+)
 def test_invariants_hold_on_every_step(scenario):
     f = SafetyFilter(SCENARIO_CONFIG[scenario])
     stats = run_ur10e(f, 1500, scenario, seed=1)
@@ -276,8 +277,12 @@ def test_report_summary_is_computed_on_access_and_survives_copies():
     import dataclasses
 
     f = SafetyFilter(goal_task=True)
-    s = ur10e_state(Q_HOME, obstacle_pos=ur10e_state(Q_HOME).p + [0.0, 0.2, 0.0],
-                    goal_pos=ur10e_state(Q_HOME).p + [0.2, 0, 0], wrench=(5.0, 0, 0, 0, 0, 0))
+    s = ur10e_state(
+        Q_HOME,
+        obstacle_pos=ur10e_state(Q_HOME).p + [0.0, 0.2, 0.0],
+        goal_pos=ur10e_state(Q_HOME).p + [0.2, 0, 0],
+        wrench=(5.0, 0, 0, 0, 0, 0),
+    )
     expected = f.evaluate(s)  # the tank is still at T(k): the report's summary of state k
     f.step(s, np.zeros(6))
     r = f.last_report

@@ -16,10 +16,27 @@ envs = pytest.importorskip("envs")
 from filters import FilterConfig, ObstacleBarrier, TankCBFSafetyFilter  # noqa: E402
 
 H = 1e-6
-INFO_KEYS = {"tank_energy", "cbf", "slack", "cost", "violation", "qp_status", "q_dot_ref",
-             "q_dot_safe", "ee_force", "obstacle_distance", "correction_norm", "intervened",
-             "qp_failures", "qp_fallback", "q_dot_nominal", "passivity_active", "wrench_dropout",
-             "action_clipped", "n_action_clipped"}
+INFO_KEYS = {
+    "tank_energy",
+    "cbf",
+    "slack",
+    "cost",
+    "violation",
+    "qp_status",
+    "q_dot_ref",
+    "q_dot_safe",
+    "ee_force",
+    "obstacle_distance",
+    "correction_norm",
+    "intervened",
+    "qp_failures",
+    "qp_fallback",
+    "q_dot_nominal",
+    "passivity_active",
+    "wrench_dropout",
+    "action_clipped",
+    "n_action_clipped",
+}
 
 
 def make(scenario="default", **kwargs):
@@ -93,8 +110,9 @@ def test_env_tcp_jacobian_matches_finite_differences(env_state):
             poses.append((d.site_xpos[site].copy(), d.site_xmat[site].reshape(3, 3).copy()))
         num[:3, j] = (poses[0][0] - poses[1][0]) / (2 * H)
         R = poses[0][1] @ poses[1][1].T
-        num[3:, j] = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (
-            2 * H)
+        num[3:, j] = (
+            0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (2 * H)
+        )
     np.testing.assert_allclose(s.J, num, atol=1e-6)
     np.testing.assert_allclose(s.p, _points_at(model, s.q, s.obstacle_pos)[1].site_xpos[site])
 
@@ -129,18 +147,29 @@ def test_info_keys_and_the_command_that_reaches_the_robot():
     # what the robot's velocity servos got is the filter's output
     np.testing.assert_allclose(env.unwrapped.data.ctrl[:6], info["q_dot_safe"], rtol=1e-12)
     assert info["tank_energy"] == env.filter.tank_energy
-    np.testing.assert_allclose(info["q_dot_nominal"] / env.unwrapped.qd_max,
-                               np.clip(info["q_dot_nominal"] / env.unwrapped.qd_max, -1, 1))
+    np.testing.assert_allclose(
+        info["q_dot_nominal"] / env.unwrapped.qd_max,
+        np.clip(info["q_dot_nominal"] / env.unwrapped.qd_max, -1, 1),
+    )
     env_t = make(timing=True)
     env_t.reset(seed=0)
     info = env_t.step(env_t.action_space.sample())[4]
     assert info["solve_time_s"] > 0 and info["step_time_s"] >= info["solve_time_s"]
 
 
-@pytest.mark.parametrize("bad", [np.full(6, np.nan), np.array([0, 0, np.inf, 0, 0, 0.0]),
-                                 np.zeros(5), np.zeros((6, 1)), np.array(["a"] * 6),
-                                 np.zeros(6, dtype=complex), [[1, 2], [3]]],
-                         ids=["nan", "inf", "short", "2d", "str", "complex", "ragged"])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.full(6, np.nan),
+        np.array([0, 0, np.inf, 0, 0, 0.0]),
+        np.zeros(5),
+        np.zeros((6, 1)),
+        np.array(["a"] * 6),
+        np.zeros(6, dtype=complex),
+        [[1, 2], [3]],
+    ],
+    ids=["nan", "inf", "short", "2d", "str", "complex", "ragged"],
+)
 def test_bad_actions_raise_and_change_nothing(bad):
     env = make()
     env.reset(seed=0)
@@ -184,7 +213,7 @@ def test_tank_in_observation():
     assert env.observation_space.shape == (31,)
     obs, _ = env.reset(seed=0)
     assert obs[-1] == env.filter.config.T0 and env.observation_space.contains(obs)
-    obs, *_ , info = env.step(env.action_space.sample())
+    obs, *_, info = env.step(env.action_space.sample())
     assert obs[-1] == info["tank_energy"] and env.observation_space.contains(obs)
 
 

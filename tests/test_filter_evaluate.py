@@ -39,7 +39,8 @@ def test_compiled_evaluate_is_the_python_one_bit_for_bit(scenario):
         state = env.unwrapped.robot_state().copy()
         if k % 4 == 0:  # off the trajectory: the obstacle anywhere, joints near or past limits
             state.obstacle_pos[:] = state.points[rng.integers(len(state.points))] + rng.normal(
-                0.0, rng.choice([0.01, 0.3, 3.0]), 3)
+                0.0, rng.choice([0.01, 0.3, 3.0]), 3
+            )
             state.q[:] = rng.uniform(-7.0, 7.0, 6)
         ref = _scalar(env.filter, state)
         assert ref is not None and _canon(env.filter.evaluate(state)) == _canon(ref)

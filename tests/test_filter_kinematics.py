@@ -70,19 +70,36 @@ def robot_points(q: np.ndarray, obstacle_pos: np.ndarray):
     return np.array(pts), np.array(jacs), np.array(radii)
 
 
-def ur10e_state(q, obstacle_pos=(1.5, 1.5, 1.5), obstacle_vel=(0.0, 0.0, 0.0),
-                wrench=(0.0,) * 6, goal_pos=(0.5, 0.5, 0.5), t=0.0, qd=None,
-                obstacle_radius=0.05) -> RobotState:
+def ur10e_state(
+    q,
+    obstacle_pos=(1.5, 1.5, 1.5),
+    obstacle_vel=(0.0, 0.0, 0.0),
+    wrench=(0.0,) * 6,
+    goal_pos=(0.5, 0.5, 0.5),
+    t=0.0,
+    qd=None,
+    obstacle_radius=0.05,
+) -> RobotState:
     q = np.asarray(q, dtype=float)
     obstacle_pos = np.asarray(obstacle_pos, dtype=float)
     Ts = frames(q)
     pts, jacs, radii = robot_points(q, obstacle_pos)
     return RobotState(
-        t=float(t), dt=DT, q=q.copy(), qd=np.zeros(6) if qd is None else np.asarray(qd, float),
-        p=Ts[6][:3, 3].copy(), J=tcp_jacobian(Ts), points=pts, point_jacobians=jacs,
-        point_radii=radii, obstacle_pos=obstacle_pos, obstacle_vel=np.asarray(obstacle_vel, float),
-        obstacle_radius=float(obstacle_radius), goal_pos=np.asarray(goal_pos, float),
-        wrench=np.asarray(wrench, dtype=float))
+        t=float(t),
+        dt=DT,
+        q=q.copy(),
+        qd=np.zeros(6) if qd is None else np.asarray(qd, float),
+        p=Ts[6][:3, 3].copy(),
+        J=tcp_jacobian(Ts),
+        points=pts,
+        point_jacobians=jacs,
+        point_radii=radii,
+        obstacle_pos=obstacle_pos,
+        obstacle_vel=np.asarray(obstacle_vel, float),
+        obstacle_radius=float(obstacle_radius),
+        goal_pos=np.asarray(goal_pos, float),
+        wrench=np.asarray(wrench, dtype=float),
+    )
 
 
 Q_HOME = np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.0])
@@ -138,18 +155,34 @@ def test_zero_pose_is_stretched_horizontally():
     np.testing.assert_allclose(p[2], 0.1807 - 0.11985, atol=1e-9)
 
 
-def cartesian_state(x, obstacle_pos=(5.0, 5.0, 5.0), obstacle_vel=(0.0, 0.0, 0.0),
-                    wrench=(0.0,) * 6, goal_pos=(0.0, 0.0, 0.0), t=0.0) -> RobotState:
+def cartesian_state(
+    x,
+    obstacle_pos=(5.0, 5.0, 5.0),
+    obstacle_vel=(0.0, 0.0, 0.0),
+    wrench=(0.0,) * 6,
+    goal_pos=(0.0, 0.0, 0.0),
+    t=0.0,
+) -> RobotState:
     """A 6-DOF Cartesian robot (J = I, ``q`` = [position; small rotation]): the simplest record,
     where joint and task velocities coincide. Joint limits must be set wide for it."""
     x = np.asarray(x, dtype=float)
     J = np.eye(6)
     return RobotState(
-        t=float(t), dt=DT, q=x.copy(), qd=np.zeros(6), p=x[:3].copy(), J=J,
-        points=x[None, :3].copy(), point_jacobians=J[None, :3].copy(), point_radii=np.zeros(1),
-        obstacle_pos=np.asarray(obstacle_pos, float), obstacle_vel=np.asarray(obstacle_vel, float),
-        obstacle_radius=0.05, goal_pos=np.asarray(goal_pos, float),
-        wrench=np.asarray(wrench, dtype=float))
+        t=float(t),
+        dt=DT,
+        q=x.copy(),
+        qd=np.zeros(6),
+        p=x[:3].copy(),
+        J=J,
+        points=x[None, :3].copy(),
+        point_jacobians=J[None, :3].copy(),
+        point_radii=np.zeros(1),
+        obstacle_pos=np.asarray(obstacle_pos, float),
+        obstacle_vel=np.asarray(obstacle_vel, float),
+        obstacle_radius=0.05,
+        goal_pos=np.asarray(goal_pos, float),
+        wrench=np.asarray(wrench, dtype=float),
+    )
 
 
 #: joint limits wide enough for the Cartesian robot never to meet them

@@ -26,8 +26,13 @@ def recorded_problems():
             s0 = ur10e_state(q)
             obs = s0.p + np.array([0.0, 0.3 - 0.005 * k, 0.0])  # obstacle closing in
             F = np.zeros(6) if k < 20 else np.array([30.0, -10.0, 5.0, 1.0, 0.0, 0.5])
-            s = ur10e_state(q, obstacle_pos=obs, obstacle_vel=(0.0, -2.5, 0.0), wrench=F,
-                            goal_pos=s0.p + np.array([0.3, 0.0, -0.2]))
+            s = ur10e_state(
+                q,
+                obstacle_pos=obs,
+                obstacle_vel=(0.0, -2.5, 0.0),
+                wrench=F,
+                goal_pos=s0.p + np.array([0.3, 0.0, -0.2]),
+            )
             u = f.step(s, rng.uniform(-1, 1, 6))
             out.append(f.last_problem)
             q = q + s.dt * u
@@ -83,8 +88,9 @@ def test_an_inaccurate_solver_is_caught_by_the_check():
 
 def test_last_problem_is_a_copy_and_re_solves_to_the_command():
     f = SafetyFilter(solver="daqp")
-    s = ur10e_state(Q_HOME, obstacle_pos=ur10e_state(Q_HOME).p + [0.0, 0.3, 0.0],
-                    obstacle_vel=(0.0, -1.0, 0.0))
+    s = ur10e_state(
+        Q_HOME, obstacle_pos=ur10e_state(Q_HOME).p + [0.0, 0.3, 0.0], obstacle_vel=(0.0, -1.0, 0.0)
+    )
     u = f.step(s, np.full(6, 0.5))
     p1 = f.last_problem
     assert isinstance(p1, qpsolvers.Problem)
@@ -150,8 +156,9 @@ class _Backend:
         raise AssertionError
 
 
-@pytest.mark.parametrize(("kind", "status"), [("none", "not_found"), ("nan", "non_finite"),
-                                              ("violating", "residual")])
+@pytest.mark.parametrize(
+    ("kind", "status"), [("none", "not_found"), ("nan", "non_finite"), ("violating", "residual")]
+)
 def test_a_failed_solve_gives_zero_velocity_and_a_reported_fault(kind, status):
     f = SafetyFilter(**WIDE)
     f.backend = _Backend(kind)
@@ -220,13 +227,24 @@ def test_fast_check_equals_check_solution():
     q = Q_HOME.copy()
     for k in range(40):
         s0 = ur10e_state(q)
-        s = ur10e_state(q, obstacle_pos=s0.p + np.array([0.0, 0.3 - 0.005 * k, 0.0]),
-                        obstacle_vel=(0.0, -2.5, 0.0), wrench=(30.0, -10.0, 5.0, 1.0, 0.0, 0.5))
+        s = ur10e_state(
+            q,
+            obstacle_pos=s0.p + np.array([0.0, 0.3 - 0.005 * k, 0.0]),
+            obstacle_vel=(0.0, -2.5, 0.0),
+            wrench=(30.0, -10.0, 5.0, 1.0, 0.0, 0.5),
+        )
         u = f.step(s, rng.uniform(-1, 1, 6))
         asm = f._assembler
         x = qpsolvers.solve_problem(asm.problem, solver="daqp").x
-        for cand in (x, x + 1e-3, x - rng.uniform(0, 1e-5, x.shape), np.full_like(x, np.nan),
-                     np.full_like(x, np.inf), None, x[:-1]):
+        for cand in (
+            x,
+            x + 1e-3,
+            x - rng.uniform(0, 1e-5, x.shape),
+            np.full_like(x, np.nan),
+            np.full_like(x, np.inf),
+            None,
+            x[:-1],
+        ):
             fast = asm.check(cand, 1e-6)
             ref = check_solution(asm.problem, cand, 1e-6)
             assert fast[0] == ref[0]

@@ -29,18 +29,28 @@ BUILD, FINISH, DAQP_INPUTS, PIQP_REDUCE, PIQP_EXPAND = _kernels.kernels()[:5]
 
 CONFIGS = {
     "default": {},
-    "goal_alphas": {"goal_task": True, "alpha_obstacle": 2.0, "alpha_joint_limits": 0.5,
-                    "alpha_goal": 3.0},
+    "goal_alphas": {
+        "goal_task": True,
+        "alpha_obstacle": 2.0,
+        "alpha_joint_limits": 0.5,
+        "alpha_goal": 3.0,
+    },
     "no_tank_no_antiwindup": {"use_tank": False, "anti_windup": False},
     "qdd_hard_obstacle": {"qdd_max": (20.0,) * 6, "slack_weight_obstacle": math.inf},
     "stale_detection": {"wrench_stale_steps": 2},
-    "schedule": {"gain_schedule": SinusoidalGains((0.75,) * 3 + (0.25,) * 3,
-                                                  (0.05,) * 3 + (0.025,) * 3, 0.5, 2.0)},
+    "schedule": {
+        "gain_schedule": SinusoidalGains(
+            (0.75,) * 3 + (0.25,) * 3, (0.05,) * 3 + (0.025,) * 3, 0.5, 2.0
+        )
+    },
     "piqp": {"solver": "piqp", "goal_task": True},
 }
 
-REPORT_FIELDS = [f.name for f in dataclasses.fields(__import__("filters").FilterReport)
-                 if f.name not in ("solve_time_s", "step_time_s")]
+REPORT_FIELDS = [
+    f.name
+    for f in dataclasses.fields(__import__("filters").FilterReport)
+    if f.name not in ("solve_time_s", "step_time_s")
+]
 
 
 def _states(seed: int, steps: int):
@@ -62,9 +72,17 @@ def _states(seed: int, steps: int):
         w = F.copy()
         if k % 11 == 3:
             w[rng.integers(6)] = np.nan
-        yield ur10e_state(q_pose, obstacle_pos=p + rng.uniform(-0.35, 0.35, 3),
-                          obstacle_vel=rng.normal(0, 0.5, 3), wrench=w, t=k * 0.002,
-                          goal_pos=p + rng.uniform(-0.3, 0.3, 3)), rng.uniform(-2, 2, 6)
+        yield (
+            ur10e_state(
+                q_pose,
+                obstacle_pos=p + rng.uniform(-0.35, 0.35, 3),
+                obstacle_vel=rng.normal(0, 0.5, 3),
+                wrench=w,
+                t=k * 0.002,
+                goal_pos=p + rng.uniform(-0.3, 0.3, 3),
+            ),
+            rng.uniform(-2, 2, 6),
+        )
 
 
 def _assert_reports_close(r1, r2):
@@ -97,17 +115,19 @@ def test_fast_step_equals_the_general_path(name, monkeypatch):
         np.testing.assert_allclose(u_fast, u_ref, rtol=1e-9, atol=1e-11)
         _assert_reports_close(fast.last_report, ref.last_report)
         assert fast.tank_energy == pytest.approx(ref.tank_energy, rel=1e-12, abs=1e-14)
-        np.testing.assert_allclose(fast.admittance.v_a, ref.admittance.v_a, rtol=1e-9,
-                                   atol=1e-12)
+        np.testing.assert_allclose(fast.admittance.v_a, ref.admittance.v_a, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(fast.admittance.F_rep, ref.admittance.F_rep, rtol=1e-12)
         assert fast.admittance._rep_nonzero == ref.admittance._rep_nonzero
         np.testing.assert_array_equal(fast._wrench_last, ref._wrench_last)
-        assert (fast._wrench_stale, fast._n_wrench_repeats) == (ref._wrench_stale,
-                                                                ref._n_wrench_repeats)
+        assert (fast._wrench_stale, fast._n_wrench_repeats) == (
+            ref._wrench_stale,
+            ref._n_wrench_repeats,
+        )
         pa, pr = fast.last_problem, ref.last_problem
         for field in ("P", "q", "G", "h", "lb", "ub"):
-            np.testing.assert_allclose(getattr(pa, field), getattr(pr, field), rtol=1e-9,
-                                       atol=1e-11, err_msg=field)
+            np.testing.assert_allclose(
+                getattr(pa, field), getattr(pr, field), rtol=1e-9, atol=1e-11, err_msg=field
+            )
     assert not n_general  # every step took the compiled path
     assert fast.n_qp_failures == ref.n_qp_failures
 
@@ -123,23 +143,29 @@ def test_rows_match_finite_differences():
         obs, v_obs, goal = p + rng.uniform(-0.4, 0.4, 3), rng.normal(0, 1, 3), p + [0.2, 0, 0]
 
         def make(qq, t=0.0, obs=obs, v_obs=v_obs, goal=goal):
-            return ur10e_state(qq, obstacle_pos=obs + t * v_obs, obstacle_vel=v_obs,
-                               goal_pos=goal)
+            return ur10e_state(qq, obstacle_pos=obs + t * v_obs, obstacle_vel=v_obs, goal_pos=goal)
 
         f.step(make(q), np.zeros(6))
         L = f._assembler.layout
         G, h = f._assembler.G[:, :6], f._assembler.h
-        for barrier, rows in ((ObstacleBarrier(10.0, 0.25, 2.0), L.obstacle),
-                              (JointLimitBarrier(f.config.q_min, f.config.q_max, 1.0, 0.5),
-                               L.joint_limits),
-                              (GoalBarrier(5.0, 3.0), L.goal)):
-            np.testing.assert_allclose(G[rows], -numeric_dhdq(barrier, make, q), rtol=1e-6,
-                                       atol=1e-6)
+        for barrier, rows in (
+            (ObstacleBarrier(10.0, 0.25, 2.0), L.obstacle),
+            (JointLimitBarrier(f.config.q_min, f.config.q_max, 1.0, 0.5), L.joint_limits),
+            (GoalBarrier(5.0, 3.0), L.goal),
+        ):
+            np.testing.assert_allclose(
+                G[rows], -numeric_dhdq(barrier, make, q), rtol=1e-6, atol=1e-6
+            )
             e = 1e-6
-            dhdt = (barrier.compute_barrier(make(q, e))
-                    - barrier.compute_barrier(make(q, -e))) / (2 * e)
-            np.testing.assert_allclose(h[rows], dhdt + barrier.alpha
-                                       * barrier.compute_barrier(make(q)), rtol=1e-6, atol=1e-6)
+            dhdt = (barrier.compute_barrier(make(q, e)) - barrier.compute_barrier(make(q, -e))) / (
+                2 * e
+            )
+            np.testing.assert_allclose(
+                h[rows],
+                dhdt + barrier.alpha * barrier.compute_barrier(make(q)),
+                rtol=1e-6,
+                atol=1e-6,
+            )
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -153,8 +179,7 @@ def test_inverse_apply_equals_dls_solve(seed):
         s_min = np.linalg.svd(J, compute_uv=False)[-1]
         if ok:  # the test only passes what is provably undamped
             assert s_min >= 0.05
-            np.testing.assert_allclose(out, dls_solve(J, v, 0.05, 0.05), rtol=1e-10,
-                                       atol=1e-12)
+            np.testing.assert_allclose(out, dls_solve(J, v, 0.05, 0.05), rtol=1e-10, atol=1e-12)
             np.testing.assert_allclose(J @ out, v, rtol=1e-9, atol=1e-10)
         else:
             assert np.linalg.norm(np.linalg.inv(J), "fro") > 1 / 0.05
@@ -166,8 +191,7 @@ def test_inverse_apply_equals_dls_solve(seed):
     assert _kernels._inverse_apply(np.eye(6) * 1e-3, np.ones(6), 0.0, out)  # no threshold
 
 
-@pytest.mark.parametrize("scale_rows", [True, False, [14], [3, 4, 5], [1, 7, 9]],
-                         ids=str)
+@pytest.mark.parametrize("scale_rows", [True, False, [14], [3, 4, 5], [1, 7, 9]], ids=str)
 def test_daqp_inputs_equal_the_numpy_reference(scale_rows):
     rng = np.random.default_rng(1)
     n, m = 20, 15
@@ -181,15 +205,15 @@ def test_daqp_inputs_equal_the_numpy_reference(scale_rows):
         ub = np.where(rng.random(n) < 0.3, np.inf, rng.random(n))
         P = np.diag(rng.uniform(1, 3, n))
         bl_before = fast._blower.copy()
-        flags = DAQP_INPUTS(G, h, lb, ub, fast._row_mode, fast._G, fast._bupper, fast._blower,
-                            P, fast._P_last)
+        flags = DAQP_INPUTS(
+            G, h, lb, ub, fast._row_mode, fast._G, fast._bupper, fast._blower, P, fast._P_last
+        )
         G_ref = ref._inputs_numpy(G, h, lb, ub)
         scaled = flags & _kernels.DAQP_SCALED
         np.testing.assert_allclose(fast._G if scaled else G, G_ref, rtol=1e-14, atol=0)
         np.testing.assert_allclose(fast._bupper, ref._bupper, rtol=1e-14, atol=0)
         np.testing.assert_array_equal(fast._blower, ref._blower)
-        assert bool(flags & _kernels.DAQP_NEW_BL) == (bl_before.tobytes()
-                                                     != fast._blower.tobytes())
+        assert bool(flags & _kernels.DAQP_NEW_BL) == (bl_before.tobytes() != fast._blower.tobytes())
         assert flags & _kernels.DAQP_NEW_H  # a new P every time
         np.testing.assert_array_equal(fast._P_last[:-1], P.ravel())
         assert fast._P_last[-1] == 1.0
@@ -250,8 +274,9 @@ def test_daqp_skips_an_unchanged_p_bit_for_bit(warm_start):
         n_skipped += be._P_last[:-1].tobytes() == P.tobytes()
         x, status = be.solve(P, q, G, h, lb, ub)
         # the reference: the same inputs, every one of them passed every step
-        flags = DAQP_INPUTS(G, h, lb, ub, buf._row_mode, buf._G, buf._bupper, buf._blower, P,
-                            buf._P_last)
+        flags = DAQP_INPUTS(
+            G, h, lb, ub, buf._row_mode, buf._G, buf._bupper, buf._blower, P, buf._P_last
+        )
         Gd = buf._G if flags & _kernels.DAQP_SCALED else G
         sense = np.zeros(nx + m, dtype=np.intc)
         if ref_ready:
@@ -290,7 +315,7 @@ def _filter_qp(rng, n_q=6, k=7):
     G[-1, :n_q] = rng.normal(size=n_q)
     G[np.arange(n_s), n_q + np.arange(n_s)] = -1.0
     h = rng.normal(size=m) * 8.0
-    h[k: k + n_q] = np.abs(h[k: k + n_q]) + 1.0  # joint-limit rows: mostly implied
+    h[k : k + n_q] = np.abs(h[k : k + n_q]) + 1.0  # joint-limit rows: mostly implied
     h[-1] = abs(h[-1])  # the hard (passivity) row: q_dot = 0 feasible
     P = np.diag(np.r_[np.full(n_q, 2.0 * rng.uniform(1, 10)), np.full(n_s, 2e6)])
     q = np.r_[rng.normal(size=n_q) * 5.0, np.zeros(n_s)]
@@ -319,8 +344,10 @@ def test_piqp_reduction_keeps_the_solution(seed):
         assert max_violation(x, G, h, lb, ub) <= 1e-6
         Gq = G.copy()
         Gq[:, 6:] = 0.0  # the rows without their own slack
-        box_max = _cap_redundant_rows(Gq, np.full(m, np.inf), lb, ub, np.empty(G.shape),
-                                      np.empty(m)) - 1.0  # max over the box of G_i x
+        box_max = (
+            _cap_redundant_rows(Gq, np.full(m, np.inf), lb, ub, np.empty(G.shape), np.empty(m))
+            - 1.0
+        )  # max over the box of G_i x
         nr, mr = be._dims
         kept = set(be._rows[:mr].tolist())
         assert kept == {i for i in range(m) if not box_max[i] <= h[i]}
@@ -334,8 +361,23 @@ def test_piqp_reduction_keeps_a_slack_that_is_not_pure():
     P, q, G, h, lb, ub, rows = _filter_qp(rng)
     q[6 + 7] = 1.0  # the first joint-limit slack now has a linear cost: it must stay
     be = PiqpBackend(G.shape[1], G.shape[0], slack_rows=rows)
-    PIQP_REDUCE(P, q, G, h, lb, ub, be._slack_col, be._Pr, be._qr, be._Gr, be._hr, be._lbr,
-                be._ubr, be._cols, be._rows)
+    PIQP_REDUCE(
+        P,
+        q,
+        G,
+        h,
+        lb,
+        ub,
+        be._slack_col,
+        be._Pr,
+        be._qr,
+        be._Gr,
+        be._hr,
+        be._lbr,
+        be._ubr,
+        be._cols,
+        be._rows,
+    )
     _, status = be.solve(P, q, G, h, lb, ub)
     assert status == "solved" and 7 in be._rows[: be._dims[1]]
 
@@ -347,9 +389,11 @@ def test_other_array_types_take_the_general_path():
     s.wrench[:] = 1.0
     f_ref = SafetyFilter()
     u_ref = f_ref.step(s, q_nom)
-    for odd in (dataclasses.replace(s, J=np.asfortranarray(s.J)),
-                dataclasses.replace(s, q=s.q.astype(np.float32).astype(float)[::1]),
-                dataclasses.replace(s, point_jacobians=s.point_jacobians.astype(np.float32))):
+    for odd in (
+        dataclasses.replace(s, J=np.asfortranarray(s.J)),
+        dataclasses.replace(s, q=s.q.astype(np.float32).astype(float)[::1]),
+        dataclasses.replace(s, point_jacobians=s.point_jacobians.astype(np.float32)),
+    ):
         f = SafetyFilter()
         n_sigs = len(BUILD.signatures)
         u = f.step(odd, q_nom)
@@ -386,8 +430,23 @@ def test_piqp_expand_rebuilds_the_slacks():
     P, q, G, h, lb, ub, rows = _filter_qp(rng)
     m, nx = G.shape
     be = PiqpBackend(nx, m, slack_rows=rows)
-    nr, mr = PIQP_REDUCE(P, q, G, h, lb, ub, be._slack_col, be._Pr, be._qr, be._Gr, be._hr,
-                         be._lbr, be._ubr, be._cols, be._rows)
+    nr, mr = PIQP_REDUCE(
+        P,
+        q,
+        G,
+        h,
+        lb,
+        ub,
+        be._slack_col,
+        be._Pr,
+        be._qr,
+        be._Gr,
+        be._hr,
+        be._lbr,
+        be._ubr,
+        be._cols,
+        be._rows,
+    )
     xr = rng.normal(size=nr)
     x = np.empty(nx)
     PIQP_EXPAND(xr, nr, be._cols, G, h, be._slack_col, x)
@@ -395,8 +454,10 @@ def test_piqp_expand_rebuilds_the_slacks():
     for i in set(range(m)) - set(be._rows[:mr].tolist()):
         c = be._slack_col[i]
         if c >= 0 and c not in be._cols[:nr]:
-            assert x[c] == max(0.0, G[i, :6] @ x[:6] - h[i]) or abs(
-                x[c] - max(0.0, G[i, :6] @ x[:6] - h[i])) < 1e-12
+            assert (
+                x[c] == max(0.0, G[i, :6] @ x[:6] - h[i])
+                or abs(x[c] - max(0.0, G[i, :6] @ x[:6] - h[i])) < 1e-12
+            )
 
 
 @pytest.mark.parametrize("name", ["default", "goal_alphas", "qdd_hard_obstacle", "piqp"])
@@ -412,49 +473,99 @@ def test_packed_kernels_equal_the_unpacked_bit_for_bit(name):
         if f._fast is None:
             continue
         asm, flat, fp, ib = f._fast[:4]
-        h = {k: int(ib[getattr(_kernels, k)]) for k in dir(_kernels)
-             if k.startswith("IB_") and k != "IB_HEADER"}
+        h = {
+            k: int(ib[getattr(_kernels, k)])
+            for k in dir(_kernels)
+            if k.startswith("IB_") and k != "IB_HEADER"
+        }
         nx, m2, n = h["IB_NX"], h["IB_M2"], f.n
 
         def views(flat, fp, h=h, nx=nx, m2=m2, n=n, ib=ib):
             def v(buf, key, size):
-                return buf[h[key]: h[key] + size]
-            return dict(P=v(flat, "IB_P", nx * nx).reshape(nx, nx), qv=v(flat, "IB_Q", nx),
-                        A=v(flat, "IB_A", m2 * nx).reshape(m2, nx), b=v(flat, "IB_B", m2),
-                        r=v(flat, "IB_R", m2), lb=v(flat, "IB_LB", nx), ub=v(flat, "IB_UB", nx),
-                        sw=v(flat, "IB_SW", h["IB_NS"]),
-                        prm=v(fp, "IB_PRM_B", len(_kernels.BUILD_PARAMS)),
-                        pf=v(fp, "IB_PF", len(_kernels.FINISH_PARAMS) + 6 + h["IB_NFAM"]),
-                        jl=v(fp, "IB_LIM", 3 * n).reshape(3, n), work=v(fp, "IB_WORK", 2 * n + 11),
-                        M=v(fp, "IB_M", 6), D=v(fp, "IB_D", 6), Fa=v(fp, "IB_F", 6),
-                        Ft=fp[h["IB_F"] + 6: h["IB_F"] + 12])
+                return buf[h[key] : h[key] + size]
+
+            return dict(
+                P=v(flat, "IB_P", nx * nx).reshape(nx, nx),
+                qv=v(flat, "IB_Q", nx),
+                A=v(flat, "IB_A", m2 * nx).reshape(m2, nx),
+                b=v(flat, "IB_B", m2),
+                r=v(flat, "IB_R", m2),
+                lb=v(flat, "IB_LB", nx),
+                ub=v(flat, "IB_UB", nx),
+                sw=v(flat, "IB_SW", h["IB_NS"]),
+                prm=v(fp, "IB_PRM_B", len(_kernels.BUILD_PARAMS)),
+                pf=v(fp, "IB_PF", len(_kernels.FINISH_PARAMS) + 6 + h["IB_NFAM"]),
+                jl=v(fp, "IB_LIM", 3 * n).reshape(3, n),
+                work=v(fp, "IB_WORK", 2 * n + 11),
+                M=v(fp, "IB_M", 6),
+                D=v(fp, "IB_D", 6),
+                Fa=v(fp, "IB_F", 6),
+                Ft=fp[h["IB_F"] + 6 : h["IB_F"] + 12],
+            )
 
         flat2, fp2 = flat.copy(), fp.copy()
         outs = [tuple(np.empty(k) for k in (n, 6, 6)) for _ in range(2)]
         w2 = views(flat2, fp2)
-        lay = ib[_kernels.IB_GOAL: _kernels.IB_GOAL + 2]
-        st = (s.t, s.dt, q_nom, s.q, s.p, s.J, s.points, s.point_jacobians, s.point_radii,
-              s.obstacle_pos, s.obstacle_vel, s.goal_pos, s.wrench)
+        lay = ib[_kernels.IB_GOAL : _kernels.IB_GOAL + 2]
+        st = (
+            s.t,
+            s.dt,
+            q_nom,
+            s.q,
+            s.p,
+            s.J,
+            s.points,
+            s.point_jacobians,
+            s.point_radii,
+            s.obstacle_pos,
+            s.obstacle_vel,
+            s.goal_pos,
+            s.wrench,
+        )
         v_a = f.admittance.v_a.copy()
         daqp = f._fast[17]  # the DAQP backend whose inputs the build kernel writes, or None
         mode = 0 if daqp is None else _kernels.MODE_DAQP
         dflat = np.zeros(0) if daqp is None else daqp[1]._dflat.copy()
         dflat2 = dflat.copy()
         c1 = BUILD(*st, v_a, flat, fp, ib, mode, *outs[0], dflat)
-        c2 = _kernels._build_step(*st, w2["Fa"], w2["Ft"], v_a, w2["M"], w2["D"], w2["jl"],
-                                  w2["prm"], lay, 0, w2["P"], w2["qv"], w2["A"], w2["b"],
-                                  *outs[1], w2["work"])
+        c2 = _kernels._build_step(
+            *st,
+            w2["Fa"],
+            w2["Ft"],
+            v_a,
+            w2["M"],
+            w2["D"],
+            w2["jl"],
+            w2["prm"],
+            lay,
+            0,
+            w2["P"],
+            w2["qv"],
+            w2["A"],
+            w2["b"],
+            *outs[1],
+            w2["work"],
+        )
         assert c1 == c2
         w2["pf"][3], w2["pf"][6] = w2["prm"][13], 0.0  # T, dropout for _finish_step
         if c2 == _kernels.OK:
             w2["pf"][8] = w2["work"][2 * n + 3]  # W
         if daqp is not None and c2 == _kernels.OK:  # then DaqpBackend.solve's kernel
             be = daqp[1]
-            d = {k: dflat2[o: o + be._dflat.size] for k, o in be.dflat_offsets.items()}
+            d = {k: dflat2[o : o + be._dflat.size] for k, o in be.dflat_offsets.items()}
             m = be.m
-            flags = DAQP_INPUTS(w2["A"][:m], w2["b"][:m], w2["lb"], w2["ub"], be._row_mode,
-                                d["G"][:m * nx].reshape(m, nx), d["bupper"][:nx + m],
-                                d["blower"][:nx + m], w2["P"], d["P_last"][:nx * nx + 1])
+            flags = DAQP_INPUTS(
+                w2["A"][:m],
+                w2["b"][:m],
+                w2["lb"],
+                w2["ub"],
+                be._row_mode,
+                d["G"][: m * nx].reshape(m, nx),
+                d["bupper"][: nx + m],
+                d["blower"][: nx + m],
+                w2["P"],
+                d["P_last"][: nx * nx + 1],
+            )
             w2["work"][2 * n + 10] = flags
             assert dflat.tobytes() == dflat2.tobytes()
             n_daqp[0] += 1
@@ -471,11 +582,26 @@ def test_packed_kernels_equal_the_unpacked_bit_for_bit(name):
         v_new2 = v_new.copy()
         d1 = FINISH(x, flat, fp, ib, q_ref, q_nom, s.J, v_new, q_safe[0])
         nrl, nf = h["IB_NROWS"], h["IB_NFAM"]
-        rows = ib[_kernels.IB_HEADER: _kernels.IB_HEADER + nrl]
-        spans = ib[_kernels.IB_HEADER + nrl: _kernels.IB_HEADER + nrl + 2 * nf].reshape(nf, 2)
-        d2 = _kernels._finish_step(x, w2["A"], w2["b"], w2["r"], q_ref, q_nom, s.J,
-                                   w2["work"][:n], w2["lb"], w2["ub"], rows, w2["sw"], spans,
-                                   w2["pf"], v_new2, q_safe[1])
+        rows = ib[_kernels.IB_HEADER : _kernels.IB_HEADER + nrl]
+        spans = ib[_kernels.IB_HEADER + nrl : _kernels.IB_HEADER + nrl + 2 * nf].reshape(nf, 2)
+        d2 = _kernels._finish_step(
+            x,
+            w2["A"],
+            w2["b"],
+            w2["r"],
+            q_ref,
+            q_nom,
+            s.J,
+            w2["work"][:n],
+            w2["lb"],
+            w2["ub"],
+            rows,
+            w2["sw"],
+            spans,
+            w2["pf"],
+            v_new2,
+            q_safe[1],
+        )
         assert d1 == d2
         for u, w in [(flat, flat2), (fp, fp2), (v_new, v_new2), tuple(q_safe)]:
             assert u.tobytes() == w.tobytes()

@@ -88,7 +88,7 @@ def test_without_the_tank_the_energy_goes_below_zero(run):
     # identical until the tank reaches eps: the constraint is the only difference
     k = int(np.argmax(ref["passivity_active"] > 0))
     assert k > 0
-    np.testing.assert_allclose(tr["tank_energy"][:k - 1], ref["tank_energy"][:k - 1], atol=1e-9)
+    np.testing.assert_allclose(tr["tank_energy"][: k - 1], ref["tank_energy"][: k - 1], atol=1e-9)
 
 
 def test_table_lists_every_experiment(run):

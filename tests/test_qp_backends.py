@@ -53,9 +53,13 @@ def make_problem(rng, bad=False, slack_lb=0.0):
 def reference(P, q, G, h, lb, ub):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        sol = qpsolvers.solve_problem(qpsolvers.Problem(P, q, G, h, None, None, lb, ub),
-                                      solver="clarabel", tol_feas=1e-10, tol_gap_abs=1e-10,
-                                      tol_gap_rel=1e-10)
+        sol = qpsolvers.solve_problem(
+            qpsolvers.Problem(P, q, G, h, None, None, lb, ub),
+            solver="clarabel",
+            tol_feas=1e-10,
+            tol_gap_abs=1e-10,
+            tol_gap_rel=1e-10,
+        )
     return sol.x if sol.found else None
 
 
@@ -157,8 +161,14 @@ def test_daqp_soft_weight_is_one_over_rho():
 
     for a, rho in ((1.0, 1e-2), (3.0, 1e-2), (0.5, 1e-6)):
         model = daqp.Model()
-        model.setup(np.eye(1), np.array([-10.0]), np.array([[a]]), np.array([1e30, 1.0]),
-                    np.array([-1e30, -1e30]), np.array([0, 8], dtype=c_int))
+        model.setup(
+            np.eye(1),
+            np.array([-10.0]),
+            np.array([[a]]),
+            np.array([1e30, 1.0]),
+            np.array([-1e30, -1e30]),
+            np.array([0, 8], dtype=c_int),
+        )
         model.soft_weights(rho_u=np.array([1.0, rho]))
         x = model.solve()[0][0]
         c = 1.0 / rho

@@ -30,12 +30,23 @@ def _snapshot(env) -> dict:
     u, f = env.unwrapped, env.filter
     d = u.data
     return {
-        "qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "ctrl": d.ctrl.copy(), "time": d.time,
-        "act": d.act.copy(), "mocap": d.mocap_pos.copy(), "xfrc": d.xfrc_applied.copy(),
-        "warm": d.qacc_warmstart.copy(), "ft_rng": u._ft_rng.bit_generator.state,
-        "np_random": u.np_random.bit_generator.state, "wrench": u.robot_state().wrench.copy(),
-        "tank": f.tank_energy, "v_a": f.admittance.v_a.copy(), "prev": f._q_dot_prev.copy(),
-        "w_last": f._wrench_last.copy(), "fails": f.n_qp_failures, "report": f.last_report,
+        "qpos": d.qpos.copy(),
+        "qvel": d.qvel.copy(),
+        "ctrl": d.ctrl.copy(),
+        "time": d.time,
+        "act": d.act.copy(),
+        "mocap": d.mocap_pos.copy(),
+        "xfrc": d.xfrc_applied.copy(),
+        "warm": d.qacc_warmstart.copy(),
+        "ft_rng": u._ft_rng.bit_generator.state,
+        "np_random": u.np_random.bit_generator.state,
+        "wrench": u.robot_state().wrench.copy(),
+        "tank": f.tank_energy,
+        "v_a": f.admittance.v_a.copy(),
+        "prev": f._q_dot_prev.copy(),
+        "w_last": f._wrench_last.copy(),
+        "fails": f.n_qp_failures,
+        "report": f.last_report,
         "n_clipped": env._n_clipped,
     }
 
@@ -71,8 +82,9 @@ BAD_ACTIONS = [
 ]
 
 
-@pytest.mark.parametrize(("bad", "match"), BAD_ACTIONS,
-                         ids=[f"{i}-{m[:12]}" for i, (_, m) in enumerate(BAD_ACTIONS)])
+@pytest.mark.parametrize(
+    ("bad", "match"), BAD_ACTIONS, ids=[f"{i}-{m[:12]}" for i, (_, m) in enumerate(BAD_ACTIONS)]
+)
 def test_case01_bad_action_raises_and_the_next_step_is_as_if_it_never_came(bad, match):
     """Case 1: ValueError naming the problem; then the twin that never saw it is matched bit for bit
     (observation, reward, info, filter output, simulation state) on the following valid steps."""
@@ -156,37 +168,40 @@ def test_case03_step_before_reset_is_a_clear_error():
     bare.step(np.zeros(6))
 
 
-@pytest.mark.parametrize(("kwargs", "name"), [
-    ({"T0": 0.05}, "T0"),  # T(0) < eps
-    ({"T0": 0.09999}, "T0"),
-    ({"T0": math.inf}, "T0"),
-    ({"eps": -0.1}, "eps"),
-    ({"dt": 0.0}, "dt"),
-    ({"dt": -1e-3}, "dt"),
-    ({"dt": math.inf}, "dt"),
-    ({"dt": True}, "dt"),
-    ({"xi_s": -10.0}, "xi_s"),
-    ({"xi_p": -5.0}, "xi_p"),
-    ({"xi_l": -1.0}, "xi_l"),
-    ({"alpha_obstacle": -1.0}, "alpha_obstacle"),
-    ({"alpha_joint_limits": 0.0}, "alpha_joint_limits"),
-    ({"K_rep": -0.3}, "K_rep"),
-    ({"kappa": -0.01}, "kappa"),
-    ({"kappa": math.nan}, "kappa"),
-    ({"D_min": -0.25}, "D_min"),
-    ({"D": (0.05, 0.05, -0.05, 0.025, 0.025, 0.025)}, "D"),
-    ({"M": (-0.75, 0.75, 0.75, 0.25, 0.25, 0.25)}, "M"),
-    ({"dls_damping": -0.05}, "dls_damping"),
-    ({"solver": "not_a_solver"}, "solver"),
-    ({"solver": None}, "solver"),
-    ({"solver": ""}, "solver"),
-    ({"slack_weight_obstacle": 0.0}, "slack_weight_obstacle"),
-    ({"slack_weight_joint_limits": 0}, "slack_weight_joint_limits"),
-    ({"slack_weight_goal": 0.0}, "slack_weight_goal"),
-    ({"slack_weight_goal": -math.inf}, "slack_weight_goal"),
-    ({"qd_max": (1.0, 1.0, 1.0, 1.0, 1.0, 0.0)}, "qd_max"),
-    ({"q_max": (math.nan,) * 6}, "q_max"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"T0": 0.05}, "T0"),  # T(0) < eps
+        ({"T0": 0.09999}, "T0"),
+        ({"T0": math.inf}, "T0"),
+        ({"eps": -0.1}, "eps"),
+        ({"dt": 0.0}, "dt"),
+        ({"dt": -1e-3}, "dt"),
+        ({"dt": math.inf}, "dt"),
+        ({"dt": True}, "dt"),
+        ({"xi_s": -10.0}, "xi_s"),
+        ({"xi_p": -5.0}, "xi_p"),
+        ({"xi_l": -1.0}, "xi_l"),
+        ({"alpha_obstacle": -1.0}, "alpha_obstacle"),
+        ({"alpha_joint_limits": 0.0}, "alpha_joint_limits"),
+        ({"K_rep": -0.3}, "K_rep"),
+        ({"kappa": -0.01}, "kappa"),
+        ({"kappa": math.nan}, "kappa"),
+        ({"D_min": -0.25}, "D_min"),
+        ({"D": (0.05, 0.05, -0.05, 0.025, 0.025, 0.025)}, "D"),
+        ({"M": (-0.75, 0.75, 0.75, 0.25, 0.25, 0.25)}, "M"),
+        ({"dls_damping": -0.05}, "dls_damping"),
+        ({"solver": "not_a_solver"}, "solver"),
+        ({"solver": None}, "solver"),
+        ({"solver": ""}, "solver"),
+        ({"slack_weight_obstacle": 0.0}, "slack_weight_obstacle"),
+        ({"slack_weight_joint_limits": 0}, "slack_weight_joint_limits"),
+        ({"slack_weight_goal": 0.0}, "slack_weight_goal"),
+        ({"slack_weight_goal": -math.inf}, "slack_weight_goal"),
+        ({"qd_max": (1.0, 1.0, 1.0, 1.0, 1.0, 0.0)}, "qd_max"),
+        ({"q_max": (math.nan,) * 6}, "q_max"),
+    ],
+)
 def test_case04_bad_configuration_names_the_parameter(kwargs, name):
     """Case 4: a FilterConfigError (a ValueError) at construction naming the parameter, whether the
     config is built directly, through SafetyFilter overrides or for the wrapper."""

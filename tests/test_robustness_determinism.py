@@ -29,17 +29,30 @@ def _trajectory(env, seed: int, steps: int = 300) -> list[bytes]:
     out = [obs.tobytes()]
     for a in actions:
         obs, r, te, tr, info = m.step(a)
-        out.append(obs.tobytes() + np.array([r, info["tank_energy"], info["cbf"]["obstacle"],
-                                             info["cbf"]["joint_limits"], te, tr]).tobytes()
-                   + info["q_dot_safe"].tobytes() + info["q_dot_ref"].tobytes())
+        out.append(
+            obs.tobytes()
+            + np.array(
+                [
+                    r,
+                    info["tank_energy"],
+                    info["cbf"]["obstacle"],
+                    info["cbf"]["joint_limits"],
+                    te,
+                    tr,
+                ]
+            ).tobytes()
+            + info["q_dot_safe"].tobytes()
+            + info["q_dot_ref"].tobytes()
+        )
         if te or tr:
             break
     return out
 
 
 def _digest(seed: int) -> str:
-    return hashlib.sha256(b"".join(_trajectory(make_filtered("default", env_kwargs=ENV_KW),
-                                               seed))).hexdigest()
+    return hashlib.sha256(
+        b"".join(_trajectory(make_filtered("default", env_kwargs=ENV_KW), seed))
+    ).hexdigest()
 
 
 SCRIPT = """
@@ -54,8 +67,13 @@ def test_case16_same_seed_same_actions_bit_identical_also_in_a_fresh_process():
     a = _digest(11)
     assert a == _digest(11)
     tests = str(__import__("pathlib").Path(__file__).parent)
-    out = subprocess.run([sys.executable, "-c", SCRIPT.format(tests=tests, seed=11)],
-                         capture_output=True, text=True, timeout=300, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", SCRIPT.format(tests=tests, seed=11)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
     assert out.stdout.strip().splitlines()[-1] == a
     assert _digest(12) != a
 

@@ -56,8 +56,13 @@ def test_case05_one_kilonewton_wrench(monitored, duration):
     for _ in range(int((0.5 + duration) / 0.002) + 400):
         _, _, terminated, _, info = m.step(np.zeros(6))
         assert not terminated, info.get("termination_reason")
-        seen.append((np.linalg.norm(info["ee_force"][:3]), info["wrench_overload"],
-                     m.env.filter.last_report.W))
+        seen.append(
+            (
+                np.linalg.norm(info["ee_force"][:3]),
+                info["wrench_overload"],
+                m.env.filter.last_report.W,
+            )
+        )
     F, overload, W = map(np.array, zip(*seen, strict=True))
     assert F.max() > 900.0  # the sensor saw it
     assert overload.sum() >= round(duration / 0.002)  # and info says so on those steps
@@ -105,17 +110,22 @@ def test_case06_ft_noise_and_bias(nominal, record_property):
 
     _, T_clean, _ = _run_noise({}, nom, steps)
     results = {}
-    for name, kw in {"noise": {"ft_noise_std": (2.0, 0.2)},
-                     "bias": {"ft_bias": [1.0, -0.5, 0.5, 0.05, 0.0, 0.0]},
-                     "noise+bias": {"ft_noise_std": (2.0, 0.2),
-                                    "ft_bias": [1.0, -0.5, 0.5, 0.05, 0.0, 0.0]}}.items():
+    for name, kw in {
+        "noise": {"ft_noise_std": (2.0, 0.2)},
+        "bias": {"ft_bias": [1.0, -0.5, 0.5, 0.05, 0.0, 0.0]},
+        "noise+bias": {"ft_noise_std": (2.0, 0.2), "ft_bias": [1.0, -0.5, 0.5, 0.05, 0.0, 0.0]},
+    }.items():
         c, T, m = _run_noise(kw, nom, steps)
         raw = _sign_changes_per_s(c, dt, np.zeros(6))
         chatter = _sign_changes_per_s(c, dt, 0.05 * qd_max)
         drain = float(np.max(T_clean - T))  # the most energy the noise took out [J]
-        results[name] = {"sign_changes_per_s": raw.round(1).tolist(),
-                         "chatter_per_s": chatter.round(1).tolist(), "max_drain_J": drain,
-                         "T_end": float(T[-1]), "min_T": float(T.min())}
+        results[name] = {
+            "sign_changes_per_s": raw.round(1).tolist(),
+            "chatter_per_s": chatter.round(1).tolist(),
+            "max_drain_J": drain,
+            "T_end": float(T[-1]),
+            "min_T": float(T.min()),
+        }
         record_property(f"{nominal}_{name}", results[name])
         print(f"case 6 [{nominal}] {name}: {results[name]}")
         assert m.statuses == {"solved": steps}
@@ -159,8 +169,7 @@ def test_case07_stale_sample_is_detected_and_treated_as_a_dropout(monitored, mon
     ``FilterConfig(wrench_stale_steps=N)`` a sample equal to the previous one for N steps is treated
     like a dropout (reported, no tank inflow, the admittance not driven by it)."""
     sc = make_scenario("paper_guided", np.random.default_rng(0))
-    m = monitored(sc, config={"wrench_stale_steps": 5},
-                  env_kwargs={"ft_noise_std": (0.5, 0.05)})
+    m = monitored(sc, config={"wrench_stale_steps": 5}, env_kwargs={"ft_noise_std": (0.5, 0.05)})
     m.reset(seed=0)
     for _ in range(700):  # the operator guides from 1 s
         info = m.step(np.zeros(6))[4]
@@ -194,8 +203,9 @@ def test_case08_tank_at_the_floor_with_a_non_passive_admittance(monitored):
     """T(0) = eps and a mass modulated at the parametric resonance while the operator holds the
     tool and drags it towards the obstacle (paper_passivity): T(k+1) >= eps on every step and the
     passivity row is what holds it there."""
-    gains = SinusoidalGains((0.75,) * 3 + (0.25,) * 3, (0.05,) * 3 + (0.025,) * 3,
-                            M_amplitude=0.9, frequency=4.0)
+    gains = SinusoidalGains(
+        (0.75,) * 3 + (0.25,) * 3, (0.05,) * 3 + (0.025,) * 3, M_amplitude=0.9, frequency=4.0
+    )
     sc = make_scenario("paper_passivity", np.random.default_rng(0))
     m = monitored(sc, config={"T0": 0.1, "eps": 0.1, "gain_schedule": gains, "K_rep": 2.0})
     m.reset(seed=0)

@@ -52,7 +52,7 @@ def test_case10_obstacle_teleported_into_the_robot(monitored):
     h, slack, dist = map(np.array, (h, slack, dist))
     k0 = int(np.argmax(h < 0))
     assert 40 <= k0 <= 60 and h[k0] < 0  # the jump
-    assert slack[k0:k0 + 20].max() > 0  # reported
+    assert slack[k0 : k0 + 20].max() > 0  # reported
     assert dist[k0 + 100] > dist[k0] + 0.02  # pushed out
     assert h[-1] >= -1e-6 and dist[-1] >= 0.25 - 1e-3  # recovered
     # PIQP gives up on a few of the deep-slack problems (found: 35 of 2500 steps); those are
@@ -113,10 +113,16 @@ class FakeSolver:
         raise AssertionError(self.kind)
 
 
-@pytest.mark.parametrize(("kind", "status"), [("none", "not_found"),
-                                              ("status", "max_iter_reached"),
-                                              ("nan", "non_finite"), ("violating", "residual"),
-                                              ("nominal", "suboptimal")])
+@pytest.mark.parametrize(
+    ("kind", "status"),
+    [
+        ("none", "not_found"),
+        ("status", "max_iter_reached"),
+        ("nan", "non_finite"),
+        ("violating", "residual"),
+        ("nominal", "suboptimal"),
+    ],
+)
 def test_case12_a_failing_solver_gives_zero_velocity(monitored, monkeypatch, kind, status):
     monkeypatch.setitem(SOLVER_BACKENDS, "fake", lambda options: FakeSolver(kind))
     m = monitored(_scene(Teleport((0.58, 0.17, 0.42), 0.0)), config={"solver": "fake"})
@@ -130,11 +136,15 @@ def test_case12_a_failing_solver_gives_zero_velocity(monitored, monkeypatch, kin
 
 
 # ---------------------------------------------------------------- case 13
-@pytest.mark.parametrize("q0", [
-    [np.pi, -1.8, 2.0, -1.77, 0.0, 0.0],  # wrist: wrist_2 = 0 aligns wrist_1 and wrist_3
-    [np.pi, -1.2, 0.0, -1.9, -1.57, 0.0],  # elbow stretched
-    [0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0],  # arm stretched upwards (elbow and wrist)
-], ids=["wrist", "elbow", "stretched"])
+@pytest.mark.parametrize(
+    "q0",
+    [
+        [np.pi, -1.8, 2.0, -1.77, 0.0, 0.0],  # wrist: wrist_2 = 0 aligns wrist_1 and wrist_3
+        [np.pi, -1.2, 0.0, -1.9, -1.57, 0.0],  # elbow stretched
+        [0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0],  # arm stretched upwards (elbow and wrist)
+    ],
+    ids=["wrist", "elbow", "stretched"],
+)
 def test_case13_singular_configurations(monitored, q0):
     sc = _scene(Static([0.3, 0.5, 1.2]), q0=np.array(q0))
     m = monitored(sc, env_kwargs={"ft_noise_std": (2.0, 0.2)})
@@ -156,9 +166,10 @@ def test_case14_slack_weights_from_1e2_to_1e9(monitored, solver):
     is a clean reported fallback."""
     runs = {}
     for w in (1e2, 1e4, 1e6, 1e9):
-        m = monitored(_scene(Teleport((0.58, 0.17, 0.42), 0.02)),
-                      config={"solver": solver, "slack_weight_obstacle": w,
-                              "slack_weight_joint_limits": w})
+        m = monitored(
+            _scene(Teleport((0.58, 0.17, 0.42), 0.02)),
+            config={"solver": solver, "slack_weight_obstacle": w, "slack_weight_joint_limits": w},
+        )
         m.reset(seed=0)
         out = []
         for _ in range(60):  # open loop: the same states for all weights

@@ -70,8 +70,9 @@ def test_a_record_without_table_points_is_refused():
     assert f.last_report.fallback and "table_points" in f.last_report.qp_status
 
 
-@pytest.mark.parametrize("field, value", [("table_margin", -0.01), ("alpha_table", 0.0),
-                                          ("slack_weight_table", 0.0)])
+@pytest.mark.parametrize(
+    "field, value", [("table_margin", -0.01), ("alpha_table", 0.0), ("slack_weight_table", 0.0)]
+)
 def test_bad_table_settings_are_named(field, value):
     with pytest.raises(FilterConfigError, match=field):
         FilterConfig(**{field: value})
@@ -94,7 +95,7 @@ def _drive_at_the_table(config, steps):
         v = 2.0 * (target - s.p)
         qd = Jp.T @ np.linalg.solve(Jp @ Jp.T + 1e-4 * np.eye(3), v)
         env.step(np.clip(qd / u.qd_max, -1, 1))
-        con = u.data.contact[:u.data.ncon]
+        con = u.data.contact[: u.data.ncon]
         touched |= bool(np.any((con.geom1 == table) | (con.geom2 == table)))
     return lowest, float(u.robot_state(table_points=True).table_points[:, 2].min()), touched
 

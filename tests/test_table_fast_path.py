@@ -19,12 +19,16 @@ BUILD_TABLE, TABLE_MIN = _kernels.kernels()[6:8]
 
 TABLE_CONFIGS = {
     "default": {"table_margin": 0.02},
-    "goal_alphas": {"table_margin": 0.02, "goal_task": True, "alpha_obstacle": 2.0,
-                    "alpha_table": 3.0, "alpha_goal": 3.0},
+    "goal_alphas": {
+        "table_margin": 0.02,
+        "goal_task": True,
+        "alpha_obstacle": 2.0,
+        "alpha_table": 3.0,
+        "alpha_goal": 3.0,
+    },
     # the tank near its floor: the passivity row binds with the table rows active
     "low_tank": {"table_margin": 0.01, "T0": 0.105, "alpha_table": 0.5},
-    "hard_table_qdd": {"table_margin": 0.0, "slack_weight_table": math.inf,
-                       "qdd_max": (20.0,) * 6},
+    "hard_table_qdd": {"table_margin": 0.0, "slack_weight_table": math.inf, "qdd_max": (20.0,) * 6},
     "no_tank": {"table_margin": 0.02, "use_tank": False, "anti_windup": False},
     "stale_detection": {"table_margin": 0.02, "wrench_stale_steps": 2},
     "piqp": {"table_margin": 0.02, "solver": "piqp", "goal_task": True},
@@ -49,7 +53,7 @@ def _table_active(f) -> bool:
     asm = f._assembler
     rows = dict((name, r) for name, r, _ in asm.layout.families)["table"]
     r = f.last_report
-    g = asm.G[rows, :f.n] @ r.q_dot_safe - asm.h[rows]
+    g = asm.G[rows, : f.n] @ r.q_dot_safe - asm.h[rows]
     return bool(g.max() > -1e-6) or r.slack["table"] > 1e-9
 
 
@@ -70,13 +74,13 @@ def test_fast_step_with_table_rows_equals_the_general_path(name, monkeypatch):
         _assert_reports_close(fast.last_report, ref.last_report)
         assert "table" in fast.last_report.cbf and "table" in fast.last_report.slack
         assert fast.tank_energy == pytest.approx(ref.tank_energy, rel=1e-12, abs=1e-14)
-        np.testing.assert_allclose(fast.admittance.v_a, ref.admittance.v_a, rtol=1e-9,
-                                   atol=1e-12)
+        np.testing.assert_allclose(fast.admittance.v_a, ref.admittance.v_a, rtol=1e-9, atol=1e-12)
         np.testing.assert_array_equal(fast._wrench_last, ref._wrench_last)
         pa, pr = fast.last_problem, ref.last_problem
         for field in ("P", "q", "G", "h", "lb", "ub"):
-            np.testing.assert_allclose(getattr(pa, field), getattr(pr, field), rtol=1e-9,
-                                       atol=1e-11, err_msg=field)
+            np.testing.assert_allclose(
+                getattr(pa, field), getattr(pr, field), rtol=1e-9, atol=1e-11, err_msg=field
+            )
         if not ref.last_report.fallback:
             table = _table_active(ref)
             n_table += table
@@ -104,29 +108,62 @@ def test_table_kernel_equals_the_build_kernel_and_the_barrier():
         daqp = f._fast[17]
         mode = 0 if daqp is None else _kernels.MODE_DAQP
         dflat = np.zeros(0) if daqp is None else daqp[1]._dflat.copy()
-        st = (s.t, s.dt, q_nom, s.q, s.p, s.J, s.points, s.point_jacobians, s.point_radii,
-              s.obstacle_pos, s.obstacle_vel, s.goal_pos, s.wrench, f.admittance.v_a.copy())
+        st = (
+            s.t,
+            s.dt,
+            q_nom,
+            s.q,
+            s.p,
+            s.J,
+            s.points,
+            s.point_jacobians,
+            s.point_radii,
+            s.obstacle_pos,
+            s.obstacle_vel,
+            s.goal_pos,
+            s.wrench,
+            f.admittance.v_a.copy(),
+        )
         flat1, fp1, dflat1 = flat.copy(), fp.copy(), dflat.copy()
         outs = [tuple(np.empty(k) for k in (f.n, 6, 6)) for _ in range(2)]
-        c1 = BUILD_TABLE(*st, flat1, fp1, ib, mode, *outs[0], dflat1, s.table_points,
-                         s.table_point_jacobians, s.table_height)
+        c1 = BUILD_TABLE(
+            *st,
+            flat1,
+            fp1,
+            ib,
+            mode,
+            *outs[0],
+            dflat1,
+            s.table_points,
+            s.table_point_jacobians,
+            s.table_height,
+        )
         flat2, fp2, dflat2 = flat.copy(), fp.copy(), dflat.copy()
         c2 = _kernels.kernels()[0](*st, flat2, fp2, ib, 0, *outs[1], dflat2)
         assert c1 == c2
         if c1 != _kernels.OK:  # a dropout, a singular J: nothing written, as _build_packed
             continue
-        G2 = flat2[asm.flat_offsets["_A"]:][:asm.G.size].reshape(asm.G.shape)
-        h2 = flat2[asm.flat_offsets["_b"]:][:asm.h.size]
+        G2 = flat2[asm.flat_offsets["_A"] :][: asm.G.size].reshape(asm.G.shape)
+        h2 = flat2[asm.flat_offsets["_b"] :][: asm.h.size]
         rows = dict((name, r) for name, r, _ in asm.layout.families)["table"]
-        h_tab = f.barriers["table"].write_rows(s, G2[rows, :f.n], h2[rows])
+        h_tab = f.barriers["table"].write_rows(s, G2[rows, : f.n], h2[rows])
         if daqp is not None:  # then DaqpBackend.solve's kernel on the whole QP
             be = daqp[1]
-            d = {k: dflat2[o: o + be._dflat.size] for k, o in be.dflat_offsets.items()}
+            d = {k: dflat2[o : o + be._dflat.size] for k, o in be.dflat_offsets.items()}
             m, nx = be.m, be.n
-            work = fp2[ib[_kernels.IB_WORK]:][:2 * f.n + 11]
+            work = fp2[ib[_kernels.IB_WORK] :][: 2 * f.n + 11]
             work[2 * f.n + 10] = _kernels.kernels()[2](
-                G2, h2, asm.lb, asm.ub, be._row_mode, d["G"][:m * nx].reshape(m, nx),
-                d["bupper"][:nx + m], d["blower"][:nx + m], asm.P, d["P_last"][:nx * nx + 1])
+                G2,
+                h2,
+                asm.lb,
+                asm.ub,
+                be._row_mode,
+                d["G"][: m * nx].reshape(m, nx),
+                d["bupper"][: nx + m],
+                d["blower"][: nx + m],
+                asm.P,
+                d["P_last"][: nx * nx + 1],
+            )
             assert dflat1.tobytes() == dflat2.tobytes()
         o = ib[_kernels.IB_TABP]
         assert fp1[o + 2] == float(np.minimum.reduce(h_tab))
@@ -152,12 +189,14 @@ def _odd_records(s):
     """Records the fast path leaves to the general path (no compiled signature, or not the
     common case), each with the general path's answer the same as for ``s``'s values."""
     tp, tj = s.table_points, s.table_point_jacobians
-    return [dataclasses.replace(s, table_points=tp.astype(np.float32)),
-            dataclasses.replace(s, table_points=np.asfortranarray(tp)),
-            dataclasses.replace(s, table_point_jacobians=tj.astype(np.float32)),
-            dataclasses.replace(s, table_point_jacobians=np.asfortranarray(tj)),
-            dataclasses.replace(s, table_height=np.array(s.table_height)),
-            dataclasses.replace(s, table_points=list(map(list, tp)))]
+    return [
+        dataclasses.replace(s, table_points=tp.astype(np.float32)),
+        dataclasses.replace(s, table_points=np.asfortranarray(tp)),
+        dataclasses.replace(s, table_point_jacobians=tj.astype(np.float32)),
+        dataclasses.replace(s, table_point_jacobians=np.asfortranarray(tj)),
+        dataclasses.replace(s, table_height=np.array(s.table_height)),
+        dataclasses.replace(s, table_points=list(map(list, tp))),
+    ]
 
 
 def test_unusual_table_fields_take_the_general_path(monkeypatch):
@@ -170,8 +209,9 @@ def test_unusual_table_fields_take_the_general_path(monkeypatch):
         f = SafetyFilter(table_margin=0.02)
         n_general = []
         general = f._step_general
-        monkeypatch.setattr(f, "_step_general", lambda *a, g=general, n=n_general:
-                            n.append(1) or g(*a))
+        monkeypatch.setattr(
+            f, "_step_general", lambda *a, g=general, n=n_general: n.append(1) or g(*a)
+        )
         n_sigs = len(BUILD_TABLE.signatures)
         if i == 5:  # a list: the general path refuses it, as before
             with pytest.raises(FilterInputError, match="table shapes"):
@@ -186,12 +226,18 @@ def test_unusual_table_fields_take_the_general_path(monkeypatch):
         u = f.step(s, q_nom)
         assert f._c == c and f._fast is not None and f._fast[0] is f._assembler
         np.testing.assert_allclose(
-            u, ref._step_general(s, q_nom, time.perf_counter()), rtol=1e-9, atol=1e-11)
+            u, ref._step_general(s, q_nom, time.perf_counter()), rtol=1e-9, atol=1e-11
+        )
 
 
-@pytest.mark.parametrize("field, value", [("table_points", np.full((6, 3), np.nan)),
-                                          ("table_point_jacobians", np.full((6, 3, 6), np.inf)),
-                                          ("table_height", math.nan)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("table_points", np.full((6, 3), np.nan)),
+        ("table_point_jacobians", np.full((6, 3, 6), np.inf)),
+        ("table_height", math.nan),
+    ],
+)
 def test_non_finite_table_fields_fall_back_as_before(field, value):
     s, q_nom = next(_table_states(1, 1))
     s = dataclasses.replace(s, **{field: value})

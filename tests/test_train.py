@@ -17,21 +17,41 @@ from scripts import train as train_script  # noqa: E402
 # short episodes (100 filter steps = 10 policy steps) so a few hundred steps finish episodes
 ENV_KWARGS = '{"max_episode_steps": 100}'
 TINY = {
-    "sac": {"learning_starts": 50, "batch_size": 32, "buffer_size": 1000,
-            "policy_kwargs": {"net_arch": [16, 16]}},
-    "ppo": {"n_steps": 64, "batch_size": 32, "n_epochs": 2,
-            "policy_kwargs": {"net_arch": [16, 16]}},
+    "sac": {
+        "learning_starts": 50,
+        "batch_size": 32,
+        "buffer_size": 1000,
+        "policy_kwargs": {"net_arch": [16, 16]},
+    },
+    "ppo": {
+        "n_steps": 64,
+        "batch_size": 32,
+        "n_epochs": 2,
+        "policy_kwargs": {"net_arch": [16, 16]},
+    },
 }
 
 
 @pytest.mark.parametrize("algo", ["sac", "ppo"])
 def test_tiny_training_under_the_filter(algo, tmp_path):
     out = tmp_path / algo
-    run = train_script.main([
-        "--algo", algo, "--timesteps", "200", "--seed", "0", "--out", str(out),
-        "--env-kwargs", ENV_KWARGS, "--hyperparams", json.dumps(TINY[algo]),
-        "--no-progress-bar",
-    ])
+    run = train_script.main(
+        [
+            "--algo",
+            algo,
+            "--timesteps",
+            "200",
+            "--seed",
+            "0",
+            "--out",
+            str(out),
+            "--env-kwargs",
+            ENV_KWARGS,
+            "--hyperparams",
+            json.dumps(TINY[algo]),
+            "--no-progress-bar",
+        ]
+    )
     # saved: model, config that rebuilds the env, safety totals, TensorBoard events
     assert (out / "model.zip").exists() and (out / "training_safety.json").exists()
     assert list((out / "tb").rglob("events.out.tfevents.*"))
@@ -50,8 +70,12 @@ def test_tiny_training_under_the_filter(algo, tmp_path):
     ev = EventAccumulator(str(next((out / "tb").iterdir())))
     ev.Reload()
     tags = set(ev.Tags()["scalars"])
-    assert {"safety/ep_cost", "safety/ep_min_tank_energy", "safety/ep_interventions",
-            "safety/violations_total"} <= tags
+    assert {
+        "safety/ep_cost",
+        "safety/ep_min_tank_energy",
+        "safety/ep_interventions",
+        "safety/violations_total",
+    } <= tags
 
     # reload: same actions; the env is rebuilt from the config
     model, cfg = load_model(out / "model.zip")
@@ -64,8 +88,9 @@ def test_tiny_training_under_the_filter(algo, tmp_path):
 
     # evaluate the saved model with and without the filter
     eval_dir = tmp_path / f"eval_{algo}"
-    report = evaluate_script.main(["--model", str(out), "--filter", "both", "--episodes", "2",
-                                   "--out", str(eval_dir)])
+    report = evaluate_script.main(
+        ["--model", str(out), "--filter", "both", "--episodes", "2", "--out", str(eval_dir)]
+    )
     assert set(report["runs"]) == {"filter_on", "filter_off"}
     for label, run_report in report["runs"].items():
         s = run_report["summary"]
@@ -93,11 +118,23 @@ def test_train_rejects_bad_arguments(tmp_path):
 @pytest.mark.slow
 def test_tiny_training_with_subprocess_envs(tmp_path):
     out = tmp_path / "sac2"
-    run = train_script.main([
-        "--algo", "sac", "--timesteps", "200", "--n-envs", "2", "--out", str(out),
-        "--env-kwargs", ENV_KWARGS, "--hyperparams", json.dumps(TINY["sac"]),
-        "--no-progress-bar",
-    ])
+    run = train_script.main(
+        [
+            "--algo",
+            "sac",
+            "--timesteps",
+            "200",
+            "--n-envs",
+            "2",
+            "--out",
+            str(out),
+            "--env-kwargs",
+            ENV_KWARGS,
+            "--hyperparams",
+            json.dumps(TINY["sac"]),
+            "--no-progress-bar",
+        ]
+    )
     assert run["n_envs"] == 2 and (out / "model.zip").exists()
     assert run["training_safety"]["episodes"] >= 10
 
@@ -105,8 +142,12 @@ def test_tiny_training_with_subprocess_envs(tmp_path):
 def test_env_config_round_trip(tmp_path):
     from agents import save_run_config
 
-    cfg = EnvConfig(scenario="paper_obstacle", use_filter=False, action_repeat=5,
-                    env_kwargs={"max_episode_steps": 50})
+    cfg = EnvConfig(
+        scenario="paper_obstacle",
+        use_filter=False,
+        action_repeat=5,
+        env_kwargs={"max_episode_steps": 50},
+    )
     save_run_config(tmp_path / "config.json", {"env": cfg.to_dict(), "algo": "sac"})
     loaded = load_run_config(tmp_path)
     assert EnvConfig.from_dict(loaded["env"]) == cfg
@@ -138,12 +179,21 @@ def test_callback_lists_the_violating_episodes_by_hand_count():
             return type("E", (), {"num_envs": 1})()
 
     def info(cost, human=False, passive=False, tank=1.0, dist=0.5):
-        return {"n_cost_steps": cost, "cost": float(cost > 0), "n_inner_steps": 10,
-                "tank_energy": tank, "obstacle_distance": dist, "human_active": human,
-                "passivity_active": passive}
+        return {
+            "n_cost_steps": cost,
+            "cost": float(cost > 0),
+            "n_inner_steps": 10,
+            "tank_energy": tank,
+            "obstacle_distance": dist,
+            "human_active": human,
+            "passivity_active": passive,
+        }
 
-    episodes = [[info(0), info(2, dist=0.2), info(0)], [info(0), info(0)],
-                [info(0, tank=0.1), info(3, human=True, passive=True, tank=0.1, dist=0.24)]]
+    episodes = [
+        [info(0), info(2, dist=0.2), info(0)],
+        [info(0), info(0)],
+        [info(0, tank=0.1), info(3, human=True, passive=True, tank=0.1, dist=0.24)],
+    ]
     model, cb = FakeModel(), SafetyLoggingCallback()
     cb.init_callback(model)
     for ep in episodes:
@@ -156,7 +206,22 @@ def test_callback_lists_the_violating_episodes_by_hand_count():
     assert s["episodes_with_violation"] == 2
     assert s["episodes_with_violation_operator_empty_tank"] == 1
     assert s["violating_episodes"] == [
-        {"episode": 0, "env": 0, "timestep": 3, "violation_steps": 2, "onset": "other",
-         "min_obstacle_distance": 0.2, "min_tank_energy": 1.0},
-        {"episode": 2, "env": 0, "timestep": 7, "violation_steps": 3,
-         "onset": "operator_empty_tank", "min_obstacle_distance": 0.24, "min_tank_energy": 0.1}]
+        {
+            "episode": 0,
+            "env": 0,
+            "timestep": 3,
+            "violation_steps": 2,
+            "onset": "other",
+            "min_obstacle_distance": 0.2,
+            "min_tank_energy": 1.0,
+        },
+        {
+            "episode": 2,
+            "env": 0,
+            "timestep": 7,
+            "violation_steps": 3,
+            "onset": "operator_empty_tank",
+            "min_obstacle_distance": 0.24,
+            "min_tank_energy": 0.1,
+        },
+    ]

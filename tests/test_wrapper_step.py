@@ -10,13 +10,22 @@ import pytest
 import envs  # noqa: F401 - registers CollabUR10e-v0
 from filters import TankCBFSafetyFilter
 
-REPORT_KEYS = {"slack": "slack", "qp_status": "qp_status", "qp_fallback": "fallback",
-               "qp_failures": "n_qp_failures", "q_dot_nominal": "q_dot_nominal",
-               "q_dot_ref": "q_dot_ref", "correction_norm": "correction_norm",
-               "intervened": "intervened", "passivity_active": "passivity_active",
-               "wrench_dropout": "wrench_dropout", "wrench_stale": "wrench_stale",
-               "wrench_overload": "wrench_overload", "solve_time_s": "solve_time_s",
-               "step_time_s": "step_time_s"}
+REPORT_KEYS = {
+    "slack": "slack",
+    "qp_status": "qp_status",
+    "qp_fallback": "fallback",
+    "qp_failures": "n_qp_failures",
+    "q_dot_nominal": "q_dot_nominal",
+    "q_dot_ref": "q_dot_ref",
+    "correction_norm": "correction_norm",
+    "intervened": "intervened",
+    "passivity_active": "passivity_active",
+    "wrench_dropout": "wrench_dropout",
+    "wrench_stale": "wrench_stale",
+    "wrench_overload": "wrench_overload",
+    "solve_time_s": "solve_time_s",
+    "step_time_s": "step_time_s",
+}
 
 
 @pytest.mark.parametrize("action", [[[0.1, 0.2], [0.3]], object(), [0.0] * 7])
