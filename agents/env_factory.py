@@ -4,7 +4,10 @@
 
     gym.make("CollabUR10e-v0", scenario=...)     # 500 Hz physics, TimeLimit from registration
     -> filters.TankCBFSafetyFilter(**filter_config)   # if use_filter: filters every 500 Hz step
+    -> agents.CartesianVelocityAction                 # if action_mode == "cartesian"
     -> agents.ActionRepeat(repeat=action_repeat)      # the policy's rate (50 Hz for repeat 10)
+    -> agents.FilterFeedbackObservation               # if filter_feedback
+    -> agents.RewardShaping                           # if shaping_potential or correction_penalty
     -> stable_baselines3 Monitor                      # if monitor: episode return/length for SB3
 
 The config is saved as JSON next to a trained model (``config.json``), so evaluation rebuilds the
@@ -22,6 +25,9 @@ from typing import Any
 
 import gymnasium as gym
 
+from agents.actions import CartesianVelocityAction
+from agents.observations import FilterFeedbackObservation
+from agents.shaping import RewardShaping
 from agents.wrappers import ActionRepeat
 
 __all__ = [
@@ -35,6 +41,7 @@ __all__ = [
 ]
 
 ENV_ID = "CollabUR10e-v0"
+ACTION_MODES = ("joint", "cartesian")
 
 #: The filter's settings for RL on the ``default`` scene (``EnvConfig``'s default), measured on
 #: the scripted adversary ``chase_obstacle`` (RESULTS.md); everything else at the paper's values:
@@ -97,6 +104,18 @@ class EnvConfig:
         action_repeat: inner 500 Hz steps per policy step (10: the policy at 50 Hz).
         env_kwargs: more keyword arguments of ``gym.make`` (e.g. ``max_episode_steps``).
         intervention_tol: correction norm above which a step counts as an intervention [rad/s].
+        action_mode: ``"joint"`` (the env's normalised joint velocity, (6,)) or ``"cartesian"``
+            (a normalised TCP velocity, (3,), mapped through the damped pseudo-inverse at every
+            inner step: ``agents.CartesianVelocityAction``; the filter still acts on the joint
+            velocity).
+        cartesian_speed: the TCP speed of a unit Cartesian action component [m/s].
+        filter_feedback: append the tank energy and the filter's mean correction to the
+            observation (``agents.FilterFeedbackObservation``; zeros without the filter).
+        shaping_potential: the weight of the potential-based goal shaping
+            (``agents.RewardShaping``; 0: off).
+        correction_penalty: the weight of the penalty on the filter's mean correction
+            [1 / (rad/s)] (0: off).
+        gamma: the discount the shaping assumes (the learner's).
     """
 
     scenario: str = "default"
@@ -105,8 +124,16 @@ class EnvConfig:
     action_repeat: int = 10
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     intervention_tol: float = 1e-3
+    action_mode: str = "joint"
+    cartesian_speed: float = 0.5
+    filter_feedback: bool = False
+    shaping_potential: float = 0.0
+    correction_penalty: float = 0.0
+    gamma: float = 0.99
 
     def __post_init__(self) -> None:
+        if self.action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
         if not isinstance(self.scenario, str) or not self.scenario:
             raise ValueError(f"scenario must be a non-empty string, got {self.scenario!r}")
         if not isinstance(self.action_repeat, int) or self.action_repeat < 1:
@@ -153,7 +180,18 @@ def make_env(
         from filters import TankCBFSafetyFilter
 
         env = TankCBFSafetyFilter(env, **_filter_kwargs(env, config.filter_config))
+    if config.action_mode == "cartesian":
+        env = CartesianVelocityAction(env, max_speed=config.cartesian_speed)
     env = ActionRepeat(env, repeat=config.action_repeat, intervention_tol=config.intervention_tol)
+    if config.filter_feedback:
+        env = FilterFeedbackObservation(env)
+    if config.shaping_potential or config.correction_penalty:
+        env = RewardShaping(
+            env,
+            potential=config.shaping_potential,
+            correction_penalty=config.correction_penalty,
+            gamma=config.gamma,
+        )
     if monitor:
         from stable_baselines3.common.monitor import Monitor
 

@@ -111,7 +111,7 @@ def run_episode(
         obs, reward, terminated, truncated, info = env.step(action)
         done = terminated or truncated or (max_steps is not None and length + 1 >= max_steps)
         n = int(info.get("n_inner_steps", 1))
-        ret += float(reward)
+        ret += float(info.get("reward_env", reward))  # the env's reward, before any shaping
         length += 1
         inner += n
         n_cost = int(info.get("n_cost_steps", float(info.get("cost", 0.0)) > 0))

@@ -1,0 +1,85 @@
+"""Cartesian TCP-velocity actions, mapped to the nominal joint velocity the filter acts on.
+
+``CartesianVelocityAction(env)`` changes the action a policy gives from a normalised joint
+velocity (``Box(-1, 1, (6,))``) to a normalised TCP linear velocity (``Box(-1, 1, (3,))``,
+world frame). On every 500 Hz step it maps that velocity through the damped least-squares
+inverse of the TCP's translational Jacobian at the current pose::
+
+    v      = a * max_speed                                  # (3,) [m/s]
+    q_dot  = J_p^T (J_p J_p^T + lambda^2 I)^-1 v            # (6,) [rad/s]
+    a_q    = q_dot / qd_max, scaled down as a whole if any |a_q| > 1
+
+and passes ``a_q`` on as the joint-velocity action. Put it inside the safety filter's caller
+and outside the filter (``ActionRepeat(CartesianVelocityAction(TankCBFSafetyFilter(env)))``):
+the filter still receives and filters a joint velocity, and the mapping is evaluated anew at
+each inner step, so a held policy action is a held TCP velocity. The Jacobian is the record's
+(``env.unwrapped.robot_state().J``, rows 0:3), so the wrapper reads the model the environment
+simulates, nothing of its own.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+__all__ = ["CartesianVelocityAction", "damped_pinv_velocity"]
+
+
+def damped_pinv_velocity(Jp: np.ndarray, v: np.ndarray, damping: float) -> np.ndarray:
+    """``J_p^T (J_p J_p^T + damping^2 I)^-1 v``: the joint velocity of least norm (damped near
+    singularities) whose TCP velocity is ``v``.
+
+    Args:
+        Jp: translational Jacobian (3, n) [m/rad].
+        v: TCP linear velocity (3,) [m/s].
+        damping: lambda [m]; 0 is the plain pseudo-inverse (singular at a singularity).
+    Returns:
+        q_dot (n,) [rad/s].
+    """
+    A = Jp @ Jp.T + damping**2 * np.eye(3)  # (3, 3)
+    return Jp.T @ np.linalg.solve(A, v)
+
+
+class CartesianVelocityAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
+    """A policy's action as a normalised TCP velocity (see the module docstring).
+
+    Args:
+        env: an environment whose action is the normalised joint velocity of
+            ``CollabUR10e-v0`` (raw or filtered); ``env.unwrapped`` must have ``robot_state()``
+            and ``qd_max``.
+        max_speed: the TCP speed of a unit action component [m/s].
+        damping: lambda of the damped least squares [m].
+    """
+
+    def __init__(self, env: gym.Env, max_speed: float = 0.5, damping: float = 0.05) -> None:
+        if not (isinstance(max_speed, int | float) and max_speed > 0):
+            raise ValueError(f"max_speed must be a positive number [m/s], got {max_speed!r}")
+        if not (isinstance(damping, int | float) and damping >= 0):
+            raise ValueError(f"damping must be a number >= 0 [m], got {damping!r}")
+        space = env.action_space
+        if not (isinstance(space, gym.spaces.Box) and space.shape == (6,)):
+            raise ValueError(f"expected a (6,) joint-velocity Box action space, got {space}")
+        gym.utils.RecordConstructorArgs.__init__(
+            self, max_speed=float(max_speed), damping=float(damping)
+        )
+        gym.ActionWrapper.__init__(self, env)
+        self.max_speed = float(max_speed)
+        self.damping = float(damping)
+        self.qd_max = np.asarray(env.unwrapped.qd_max, dtype=np.float64)  # (6,) [rad/s]
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+    def action(self, action: Any) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (3,):
+            raise ValueError(f"action must have shape (3,), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a!r}")
+        v = np.clip(a, -1.0, 1.0) * self.max_speed  # (3,) [m/s]
+        Jp = self.env.unwrapped.robot_state().J[:3]  # (3, 6) [m/rad]
+        a_q = damped_pinv_velocity(Jp, v, self.damping) / self.qd_max
+        peak = float(np.max(np.abs(a_q)))
+        if peak > 1.0:
+            a_q /= peak
+        return a_q
