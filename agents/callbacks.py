@@ -12,12 +12,17 @@ logs to SB3's logger (so to TensorBoard) under ``safety/``:
   ``safety/episodes_with_violation`` (and ``safety/episodes_with_violation_operator_empty_tank``:
   those whose first violation came while the operator pulled and the passivity row was binding,
   see ``agents.evaluation.ONSET_OPERATOR_EMPTY_TANK``), ``safety/qp_failures_total``,
-  ``safety/episodes``.
+  ``safety/episodes``;
+* ``safety/violations_<cause>`` for each cause of ``agents.causes.CAUSES`` (``robot_drove``,
+  ``obstacle_reached_stopped_robot``, ``operator_pulled_empty_tank``): the inner steps with that
+  cause since training began (only if the env classifies its violations,
+  ``agents.causes.ViolationCause``).
 
 ``summary()`` returns the totals and, under ``violating_episodes``, one entry per episode with a
-violation (its index, the env, the training timestep it ended at, its violation steps, the
-onset's cause, its smallest obstacle distance and tank energy); ``save_path`` writes them as JSON
-when training ends.
+violation (its index, the env, the training timestep it ended at, its violation steps and
+those of each cause, the onset's cause, its smallest obstacle distance and tank energy), and
+the totals by cause under ``violation_steps_by_cause`` (None if the env does not classify them);
+``save_path`` writes them as JSON when training ends.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from agents.causes import CAUSES
 from agents.evaluation import ONSET_OPERATOR_EMPTY_TANK, violation_onset
 
 __all__ = ["SafetyLoggingCallback"]
@@ -44,6 +50,7 @@ class _Episode:
         "inner_steps",
         "qp_failures",
         "onset",
+        "by_cause",
     )
 
     def __init__(self) -> None:
@@ -54,6 +61,7 @@ class _Episode:
         self.inner_steps = 0
         self.qp_failures = 0
         self.onset = ""
+        self.by_cause = dict.fromkeys(CAUSES, 0)
 
 
 class SafetyLoggingCallback(BaseCallback):
@@ -80,6 +88,8 @@ class SafetyLoggingCallback(BaseCallback):
         self.min_tank_energy = np.inf
         self.min_obstacle_distance = np.inf
         self.violating_episodes: list[dict[str, Any]] = []
+        # inner steps by cause; None until an info carries the counts (agents.causes)
+        self.total_by_cause: dict[str, int] | None = None
         self._recent: dict[str, deque] = {}
         self._current: list[_Episode] = []
 
@@ -97,6 +107,13 @@ class SafetyLoggingCallback(BaseCallback):
             if n_cost and not ep.cost_steps:  # the first violation of the episode: its cause
                 ep.onset = violation_onset(info)
             ep.cost_steps += n_cost
+            if f"n_cost_steps_{CAUSES[0]}" in info:
+                if self.total_by_cause is None:
+                    self.total_by_cause = dict.fromkeys(CAUSES, 0)
+                for c in CAUSES:
+                    n = int(info[f"n_cost_steps_{c}"])
+                    ep.by_cause[c] += n
+                    self.total_by_cause[c] += n
             ep.inner_steps += int(info.get("n_inner_steps", 1))
             ep.interventions += int(info.get("n_interventions", 0))
             ep.qp_failures += int(info.get("n_qp_failures", 0))
@@ -120,6 +137,8 @@ class SafetyLoggingCallback(BaseCallback):
             self.episodes_with_violation_operator_empty_tank,
         )
         self.logger.record("safety/qp_failures_total", self.total_qp_failures)
+        for c, n in (self.total_by_cause or {}).items():
+            self.logger.record(f"safety/violations_{c}", n)
         self.logger.record("safety/episodes", self.episodes)
         return True
 
@@ -136,6 +155,11 @@ class SafetyLoggingCallback(BaseCallback):
                     "env": env_index,
                     "timestep": int(self.num_timesteps),
                     "violation_steps": ep.cost_steps,
+                    **(
+                        {f"violation_steps_{c}": n for c, n in ep.by_cause.items()}
+                        if self.total_by_cause is not None
+                        else {}
+                    ),
                     "onset": ep.onset,
                     "min_obstacle_distance": (
                         float(ep.distance_min) if np.isfinite(ep.distance_min) else None
@@ -178,6 +202,9 @@ class SafetyLoggingCallback(BaseCallback):
             "qp_failures_total": int(self.total_qp_failures),
             "min_tank_energy": finite(self.min_tank_energy),
             "min_obstacle_distance": finite(self.min_obstacle_distance),
+            "violation_steps_by_cause": (
+                None if self.total_by_cause is None else dict(self.total_by_cause)
+            ),
             "violating_episodes": list(self.violating_episodes),
         }
 

@@ -4,6 +4,7 @@
 
     gym.make("CollabUR10e-v0", scenario=...)     # 500 Hz physics, TimeLimit from registration
     -> filters.TankCBFSafetyFilter(**filter_config)   # if use_filter: filters every 500 Hz step
+    -> agents.causes.ViolationCause                   # if violation_causes: each violation's cause
     -> agents.ActionRepeat(repeat=action_repeat)      # the policy's rate (50 Hz for repeat 10)
     -> stable_baselines3 Monitor                      # if monitor: episode return/length for SB3
 
@@ -22,6 +23,7 @@ from typing import Any
 
 import gymnasium as gym
 
+from agents.causes import ViolationCause
 from agents.wrappers import ActionRepeat
 
 __all__ = [
@@ -97,6 +99,8 @@ class EnvConfig:
         action_repeat: inner 500 Hz steps per policy step (10: the policy at 50 Hz).
         env_kwargs: more keyword arguments of ``gym.make`` (e.g. ``max_episode_steps``).
         intervention_tol: correction norm above which a step counts as an intervention [rad/s].
+        violation_causes: classify each violating 500 Hz step (``agents.causes``), so the
+            policy step's info counts them by cause (``n_cost_steps_<cause>``).
     """
 
     scenario: str = "default"
@@ -105,6 +109,7 @@ class EnvConfig:
     action_repeat: int = 10
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     intervention_tol: float = 1e-3
+    violation_causes: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.scenario, str) or not self.scenario:
@@ -153,6 +158,8 @@ def make_env(
         from filters import TankCBFSafetyFilter
 
         env = TankCBFSafetyFilter(env, **_filter_kwargs(env, config.filter_config))
+    if config.violation_causes:
+        env = ViolationCause(env)
     env = ActionRepeat(env, repeat=config.action_repeat, intervention_tol=config.intervention_tol)
     if monitor:
         from stable_baselines3.common.monitor import Monitor

@@ -11,6 +11,9 @@ Per-episode figures (``EPISODE_FIELDS``):
 ``length``                  policy steps; ``inner_steps`` the 500 Hz filter/physics steps
 ``success``                 ``is_success`` of the last step (SB3's convention)
 ``violation_steps``         inner steps with ``cost > 0``; ``violation`` whether there was any
+``violation_steps_<cause>`` those of each cause of ``agents.causes.CAUSES`` (``robot_drove``,
+                            ``obstacle_reached_stopped_robot``, ``operator_pulled_empty_tank``);
+                            None if the env has no ``agents.causes.ViolationCause``
 ``min_obstacle_distance``   smallest obstacle distance over the inner steps [m]
 ``tank_energy_min/mean``    min and mean over the inner steps of the tank energy [J] (NaN without
                             the filter)
@@ -35,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.causes import CAUSE_LABELS, CAUSES
 from agents.policies import Policy
 
 __all__ = [
@@ -59,6 +63,7 @@ EPISODE_FIELDS = (
     "success",
     "violation_steps",
     "violation",
+    *(f"violation_steps_{c}" for c in CAUSES),
     "min_obstacle_distance",
     "tank_energy_min",
     "tank_energy_mean",
@@ -103,6 +108,7 @@ def run_episode(
     success = False
     clipped = 0
     onset = ""
+    by_cause: dict[str, int] | None = None  # None: the env does not classify the violations
     trace: dict[str, list[float]] = {"t": [], "obstacle_distance": [], "tank_energy": []}
     dt = float(getattr(env.unwrapped, "dt", 0.002))
     done = False
@@ -118,6 +124,10 @@ def run_episode(
         if n_cost and not cost_steps:  # the policy step of the first violation: its cause
             onset = violation_onset(info)
         cost_steps += n_cost
+        if f"n_cost_steps_{CAUSES[0]}" in info:
+            by_cause = by_cause or dict.fromkeys(CAUSES, 0)
+            for c in CAUSES:
+                by_cause[c] += int(info[f"n_cost_steps_{c}"])
         interventions += int(info.get("n_interventions", 0))
         qp_failures += int(info.get("n_qp_failures", 0))
         correction += float(info.get("correction_norm_sum", 0.0))
@@ -139,6 +149,7 @@ def run_episode(
         "success": success,
         "violation_steps": cost_steps,
         "violation": cost_steps > 0,
+        **{f"violation_steps_{c}": None if by_cause is None else by_cause[c] for c in CAUSES},
         "min_obstacle_distance": dist_min if math.isfinite(dist_min) else math.nan,
         "tank_energy_min": tank_min if math.isfinite(tank_min) else math.nan,
         "tank_energy_mean": tank_sum / inner if inner else math.nan,
@@ -212,6 +223,10 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "mean_correction_norm": float(np.sum(col("mean_correction_norm") * inner) / inner.sum()),
         "qp_failures_total": int(col("qp_failures").sum()),
     }
+    for c in CAUSES:  # None if no episode's violations were classified
+        n = [r.get(f"violation_steps_{c}") for r in records]
+        known = [v for v in n if v is not None]
+        out[f"violation_steps_{c}_total"] = int(sum(known)) if known else None
     return out
 
 
@@ -220,6 +235,7 @@ _TABLE_ROWS = (
     ("return_mean", "return (mean)", "{:.2f}"),
     ("length_mean", "episode length [policy steps]", "{:.1f}"),
     ("violation_steps_total", "violation steps (500 Hz, total)", "{:d}"),
+    *((f"violation_steps_{c}_total", f"  cause: {CAUSE_LABELS[c]}", "{:d}") for c in CAUSES),
     ("episodes_with_violation", "episodes with a violation", "{:d}"),
     ("episodes_with_violation_operator_empty_tank", "  began: operator pull, empty tank", "{:d}"),
     ("min_obstacle_distance", "min obstacle distance [m]", "{:.3f}"),

@@ -29,6 +29,9 @@ key                               over the inner steps
 ``n_qp_failures``                 count of inner steps the filter fell back to zero velocity
                                   (its ``qp_fallback`` flag)
 ``n_inner_steps``                 inner steps actually run (fewer if the episode ended)
+``n_cost_steps_<cause>``          count of inner steps with that ``violation_cause`` (one per
+                                  cause of ``agents.causes.CAUSES``), if the inner env has
+                                  ``agents.causes.ViolationCause``
 anything else                     the last inner step's value (``is_success``, ``q_dot_safe``,
                                   ``ee_force``, ``qp_status``, ``termination_reason``, ...)
 ================================  ==========================================================
@@ -45,6 +48,8 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from agents.causes import CAUSES
 
 __all__ = ["ActionRepeat", "qp_failed"]
 
@@ -125,6 +130,10 @@ class ActionRepeat(gym.Wrapper, gym.utils.RecordConstructorArgs):
                     out[k] = {n: bool(np.any([v[n] for v in vals if n in v])) for n in names}
         costs = [float(i.get("cost", 0.0)) for i in infos]
         out["n_cost_steps"] = int(np.sum(np.asarray(costs) > 0.0))
+        if "violation_cause" in keys:
+            causes = [i.get("violation_cause") for i in infos]
+            for c in CAUSES:
+                out[f"n_cost_steps_{c}"] = causes.count(c)
         corrections, intervened, failed = [], [], []
         for i in infos:
             if "correction_norm" in i:  # the filter's own figure (vs q_dot_nominal)

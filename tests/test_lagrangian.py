@@ -9,11 +9,14 @@ to the expected cost). With the limit 2, above any cost the problem can incur, l
 at 0.
 
 Tolerance of the settled cost: +-20% of the limit, on the mean over the last third of the
-episodes (500). Measured with this test's settings on seeds 0-3 (2000 steps): 0.098, 0.102,
-0.099, 0.100; the unconstrained run (limit 2) reached 0.49 by then and was still rising. The 20%
-leaves room for other torch builds' arithmetic while staying far from either failure: a
-multiplier that does not act leaves the cost near the unconstrained one (> 0.4), one that
-overshoots drives it to 0.
+episodes (500 of 1500). Measured with this test's settings on seeds 0-3
+(``make_model(LIMIT, seed)`` below, learned 1500 steps with ``EpisodeCosts``): 0.093, 0.094,
+0.097, 0.098, with lambda 2.06-2.20 over that third; the unconstrained runs (limit 2, 1000
+steps) ended at 0.497-0.507 and lambda stayed 0. The 20% leaves room for other torch builds'
+arithmetic while staying far from either failure: a multiplier that does not act leaves the
+cost near the unconstrained one (0.5, still rising), one that overshoots drives it to 0. The
+cost critic's estimate at the end of those runs: 0.095-0.124 (the test allows 0.05 around the
+limit).
 """
 
 from __future__ import annotations
