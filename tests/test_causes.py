@@ -63,6 +63,26 @@ def test_the_robots_distance_rate_is_n_dot_its_point_velocity():
     np.testing.assert_allclose(rate, [-0.3, -2.0])
 
 
+def test_the_robots_distance_rate_matches_finite_differences_in_the_env():
+    # a static obstacle: the whole rate of each point's distance is the robot's; MuJoCo's
+    # semi-implicit Euler moves q by dt qd_(k+1), so the difference quotient of steps k -> k+1
+    # is the rate at the step's midpoint (the mean of the two records' rates) to O(dt^2)
+    sc = Scenario("fd", Q_START.copy(), P0 + [0, 0.3, 0], Static(P0 + [0.3, -0.2, 0.1]))
+    env = gym.make("CollabUR10e-v0", scenario=sc)
+    env.reset(seed=0)
+    action = np.array([0.3, -0.2, 0.25, 0.2, -0.3, 0.4])  # all six joints, 0.6 m/s at the TCP
+    prev = None
+    for k in range(130):
+        env.step(action)
+        dist, rate = robot_distance_rates(env.unwrapped.robot_state())
+        if k >= 100:  # the servos' start-up transient has decayed
+            fd = (dist - prev[0]) / env.unwrapped.dt
+            assert np.abs(fd - (rate + prev[1]) / 2).max() < 1e-4, k
+            assert np.abs(rate).max() > 0.5
+        prev = (dist.copy(), rate.copy())
+    env.close()
+
+
 def test_the_robot_drove_when_its_own_velocity_closed_the_distance():
     assert _classify(_record((-0.1, 0.0, 0.0))) == ROBOT_DROVE
     assert _classify(_record((-2 * V_STOP, 0.0, 0.0))) == ROBOT_DROVE

@@ -176,3 +176,27 @@ def test_the_buffer_stores_the_cost_and_refuses_an_env_without_it():
 def test_bad_arguments_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
         SACLagrangian("MlpPolicy", ToyConstrained(), **kwargs)
+
+
+def test_it_trains_on_the_collaboration_env_without_the_filter():
+    # the per-step cost of agents.ActionRepeat (violation steps of the policy step, 0..10)
+    from agents import EnvConfig, make_env
+
+    config = EnvConfig(use_filter=False, env_kwargs={"max_episode_steps": 200})  # 20 steps
+    env = make_env(config, seed=0)
+    model = SACLagrangian(
+        "MlpPolicy",
+        env,
+        cost_limit=5.0,
+        learning_starts=20,
+        batch_size=16,
+        buffer_size=200,
+        policy_kwargs={"net_arch": [16, 16]},
+        seed=0,
+        device="cpu",
+    )
+    model.learn(60)
+    assert len(model.ep_costs) == 3 and model.ep_cost_mean is not None
+    costs = model.replay_buffer.costs[:60, 0]
+    assert ((costs >= 0) & (costs <= 10) & (costs == np.round(costs))).all()
+    env.close()
