@@ -18,7 +18,7 @@ from agents import (
 from agents.policies import OBS_SLICES, QD_MAX
 from agents.wrappers import qp_failed
 from envs.kinematics import DH_A, DH_D
-from filters import FilterConfigError
+from filters import FilterConfigError, TankCBFSafetyFilter
 
 RNG = np.random.default_rng(0)
 
@@ -277,16 +277,18 @@ def test_env_config_builds_the_filter_from_its_fields():
     # EnvConfig.filter_config: FilterConfig fields (JSON values) and wrapper keywords together;
     # the default is the RL preset, {} the filter at its own defaults
     env = make_env(EnvConfig(filter_config={"D_min": 0.2, "timing": True}), monitor=False)
-    wrapper = env.env  # under the ActionRepeat
+    wrapper = env.env.env  # under the ActionRepeat and the ViolationCause
+    assert isinstance(wrapper, TankCBFSafetyFilter)
     cfg = wrapper.filter.config
     assert cfg.D_min == 0.2 and wrapper.timing
     assert cfg.dt == env.unwrapped.dt and cfg.qd_max == tuple(env.unwrapped.qd_max)
-    preset_filter = make_env(EnvConfig(), monitor=False).env.filter
+    preset_filter = make_env(EnvConfig(), monitor=False).get_wrapper_attr("filter")
     preset = preset_filter.config
     assert preset.D_margin == RL_FILTER_CONFIG["D_margin"] and preset.q_margin == 0.05
     assert preset.table_margin == 0.02 and "table" in preset_filter.barriers
     assert preset.q_min[1] == -np.pi and preset.q_max[1] == 0.0  # upper arm above horizontal
     assert preset.K_rep == 0.0 and preset.slack_weight_joint_limits == 1e6
-    assert make_env(EnvConfig(filter_config={}), monitor=False).env.filter.config.D_margin == 0.0
+    bare = make_env(EnvConfig(filter_config={}), monitor=False).get_wrapper_attr("filter")
+    assert bare.config.D_margin == 0.0
     with pytest.raises(FilterConfigError, match="D_min"):
         make_env(EnvConfig(filter_config={"D_min": -1.0}), monitor=False)
