@@ -4,6 +4,7 @@
 
     gym.make("CollabUR10e-v0", scenario=...)     # 500 Hz physics, TimeLimit from registration
     -> filters.TankCBFSafetyFilter(**filter_config)   # if use_filter: filters every 500 Hz step
+    -> agents.causes.ViolationCause                   # if violation_causes: each violation's cause
     -> agents.CartesianVelocityAction                 # if action_mode == "cartesian"
     -> agents.ActionRepeat(repeat=action_repeat)      # the policy's rate (50 Hz for repeat 10)
     -> agents.FilterFeedbackObservation               # if filter_feedback
@@ -26,6 +27,7 @@ from typing import Any
 import gymnasium as gym
 
 from agents.actions import CartesianVelocityAction
+from agents.causes import ViolationCause
 from agents.observations import FilterFeedbackObservation
 from agents.shaping import RewardShaping
 from agents.wrappers import ActionRepeat
@@ -116,6 +118,8 @@ class EnvConfig:
         correction_penalty: the weight of the penalty on the filter's mean correction
             [1 / (rad/s)] (0: off).
         gamma: the discount the shaping assumes (the learner's).
+        violation_causes: classify each violating 500 Hz step (``agents.causes``), so the
+            policy step's info counts them by cause (``n_cost_steps_<cause>``).
     """
 
     scenario: str = "default"
@@ -130,6 +134,7 @@ class EnvConfig:
     shaping_potential: float = 0.0
     correction_penalty: float = 0.0
     gamma: float = 0.99
+    violation_causes: bool = True
 
     def __post_init__(self) -> None:
         if self.action_mode not in ACTION_MODES:
@@ -180,6 +185,8 @@ def make_env(
         from filters import TankCBFSafetyFilter
 
         env = TankCBFSafetyFilter(env, **_filter_kwargs(env, config.filter_config))
+    if config.violation_causes:
+        env = ViolationCause(env)
     if config.action_mode == "cartesian":
         env = CartesianVelocityAction(env, max_speed=config.cartesian_speed)
     env = ActionRepeat(env, repeat=config.action_repeat, intervention_tol=config.intervention_tol)
