@@ -7,6 +7,7 @@
     -> agents.causes.ViolationCause                   # if violation_causes: each violation's cause
     -> agents.CartesianVelocityAction                 # if action_mode == "cartesian"
     -> agents.ActionRepeat(repeat=action_repeat)      # the policy's rate (50 Hz for repeat 10)
+    -> agents.TaskSpaceObservation                    # if observation == "task"
     -> agents.FilterFeedbackObservation               # if filter_feedback
     -> agents.RewardShaping                           # if shaping_potential or correction_penalty
     -> stable_baselines3 Monitor                      # if monitor: episode return/length for SB3
@@ -28,7 +29,7 @@ import gymnasium as gym
 
 from agents.actions import CartesianVelocityAction
 from agents.causes import ViolationCause
-from agents.observations import FilterFeedbackObservation
+from agents.observations import FilterFeedbackObservation, TaskSpaceObservation
 from agents.shaping import RewardShaping
 from agents.wrappers import ActionRepeat
 
@@ -44,6 +45,7 @@ __all__ = [
 
 ENV_ID = "CollabUR10e-v0"
 ACTION_MODES = ("joint", "cartesian")
+OBSERVATIONS = ("full", "task")
 
 #: The filter's settings for RL on the ``default`` scene (``EnvConfig``'s default), measured on
 #: the scripted adversary ``chase_obstacle`` (RESULTS.md); everything else at the paper's values:
@@ -111,6 +113,8 @@ class EnvConfig:
             inner step: ``agents.CartesianVelocityAction``; the filter still acts on the joint
             velocity).
         cartesian_speed: the TCP speed of a unit Cartesian action component [m/s].
+        observation: ``"full"`` (the env's 30 numbers) or ``"task"`` (the 18 task-space ones,
+            ``agents.TaskSpaceObservation``: no joint positions and velocities).
         filter_feedback: append the tank energy and the filter's mean correction to the
             observation (``agents.FilterFeedbackObservation``; zeros without the filter).
         shaping_potential: the weight of the potential-based goal shaping
@@ -130,6 +134,7 @@ class EnvConfig:
     intervention_tol: float = 1e-3
     action_mode: str = "joint"
     cartesian_speed: float = 0.5
+    observation: str = "full"
     filter_feedback: bool = False
     shaping_potential: float = 0.0
     correction_penalty: float = 0.0
@@ -139,6 +144,8 @@ class EnvConfig:
     def __post_init__(self) -> None:
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
+        if self.observation not in OBSERVATIONS:
+            raise ValueError(f"observation must be one of {OBSERVATIONS}, got {self.observation!r}")
         if not isinstance(self.scenario, str) or not self.scenario:
             raise ValueError(f"scenario must be a non-empty string, got {self.scenario!r}")
         if not isinstance(self.action_repeat, int) or self.action_repeat < 1:
@@ -190,6 +197,8 @@ def make_env(
     if config.action_mode == "cartesian":
         env = CartesianVelocityAction(env, max_speed=config.cartesian_speed)
     env = ActionRepeat(env, repeat=config.action_repeat, intervention_tol=config.intervention_tol)
+    if config.observation == "task":
+        env = TaskSpaceObservation(env)
     if config.filter_feedback:
         env = FilterFeedbackObservation(env)
     if config.shaping_potential or config.correction_penalty:

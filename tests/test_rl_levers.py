@@ -151,3 +151,22 @@ def test_env_config_rejects_an_unknown_action_mode_and_round_trips_its_levers():
         EnvConfig(action_mode="torque")
     cfg = EnvConfig(action_mode="cartesian", filter_feedback=True, correction_penalty=0.5)
     assert EnvConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_task_space_observation_keeps_the_named_slices_in_order():
+    from envs import OBS_SLICES
+
+    full = make_env(EnvConfig(use_filter=False), monitor=False)
+    task = make_env(EnvConfig(use_filter=False, observation="task"), monitor=False)
+    assert task.observation_space.shape == (18,)
+    obs_full, _ = full.reset(seed=4)
+    obs_task, _ = task.reset(seed=4)
+    expected = np.concatenate(
+        [
+            obs_full[OBS_SLICES[k]]
+            for k in ("p", "goal_rel", "obstacle_rel", "obstacle_vel", "wrench")
+        ]
+    )
+    np.testing.assert_array_equal(obs_task, expected)
+    with pytest.raises(ValueError, match="observation"):
+        EnvConfig(observation="pixels")
