@@ -168,6 +168,13 @@ class EnvConfig:
     def replace(self, **changes: Any) -> EnvConfig:
         return dataclasses.replace(self, **changes)
 
+    def for_evaluation(self) -> EnvConfig:
+        """The same environment with the registered episode length (10 s): a shorter training
+        horizon (``env_kwargs["max_episode_steps"]``, more episodes and so more goals per
+        training step) is a training choice, and every policy is evaluated on the same task."""
+        kwargs = {k: v for k, v in self.env_kwargs.items() if k != "max_episode_steps"}
+        return self.replace(env_kwargs=kwargs)
+
 
 def make_env(
     config: EnvConfig | None = None,

@@ -170,3 +170,15 @@ def test_task_space_observation_keeps_the_named_slices_in_order():
     np.testing.assert_array_equal(obs_task, expected)
     with pytest.raises(ValueError, match="observation"):
         EnvConfig(observation="pixels")
+
+
+def test_for_evaluation_restores_the_registered_episode_length_and_keeps_the_rest():
+    cfg = EnvConfig(
+        action_mode="cartesian", env_kwargs={"max_episode_steps": 1500, "ft_dropout": 0.1}
+    )
+    ev = cfg.for_evaluation()
+    assert ev.env_kwargs == {"ft_dropout": 0.1}
+    assert ev.replace(env_kwargs=cfg.env_kwargs) == cfg
+    horizon = "_max_episode_steps"  # gymnasium's TimeLimit, added by gym.make
+    assert make_env(ev, monitor=False).get_wrapper_attr(horizon) == 5000
+    assert make_env(cfg, monitor=False).get_wrapper_attr(horizon) == 1500
