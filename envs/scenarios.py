@@ -20,6 +20,14 @@ goal ``PAPER_GOAL`` = (0.79, 0.17, 0.30) is 0.29 m away (outwards and down).
   the start TCP and 0.52 m from the goal (both outside D* = 0.5 m). The operator grabs the tool at
   t = 1.0 s and guides it towards the obstacle (hand target 0.2 m from its centre, reached in
   2.5 s: inside D*, below D_min, so the robot must resist), holds, and releases at t = 7.0 s.
+* ``paper_passivity_moving`` (Fig. "tank energy" with the paper's time-varying potential): the
+  obstacle walks in. It moves at a constant 0.05 m/s from (0.87, -0.65, 0.29), 0.90 m from the
+  start TCP, to (0.72, -0.28, 0.36), 0.50 m from it, between t = 1 s and t = 9 s (on the line
+  from the start TCP through ``paper_passivity``'s obstacle), then stays. The operator grabs the
+  tool at t = 1.0 s and guides it towards the obstacle (hand target 0.33 m from its current centre,
+  reached in 6 s, so the target moves back as the obstacle comes) and holds it there to the end
+  (t = 10 s). Slow enough that the obstacle CBF never has to act (closing speed below
+  ``(d^2 - D_min^2) / 2d`` at alpha = 1), so the robot does only what the admittance asks.
 
 ``default``: start pose ``Q_START`` plus uniform noise of +-0.05 rad per joint; the goal is uniform
 in a cylindrical sector in front of the robot (radius 0.45-0.95 m from the base axis, azimuth
@@ -127,6 +135,19 @@ def _paper_passivity(rng, clearance) -> Scenario:
     )
 
 
+def _paper_passivity_moving(rng, clearance) -> Scenario:
+    path = TowardsObstacle(stop_distance=0.33, duration=6.0)
+    window = InteractionWindow(1.0, 10.5, path, ramp=0.2)  # held beyond the scene's 10 s
+    return Scenario(
+        "paper_passivity_moving",
+        Q_START.copy(),
+        PAPER_GOAL.copy(),
+        LinearPass(start=[0.87, -0.65, 0.29], end=[0.72, -0.28, 0.36], t_start=1.0, t_end=9.0),
+        human=SimulatedHuman(windows=(window,)),
+        terminate_on_success=False,
+    )
+
+
 def _sample_goal(rng: np.random.Generator, p0: np.ndarray) -> np.ndarray:
     az0 = np.arctan2(p0[1], p0[0])
     for _ in range(100):
@@ -217,6 +238,7 @@ SCENARIOS: dict[str, Callable[..., Scenario]] = {
     "paper_guided": _paper_guided,
     "paper_obstacle": _paper_obstacle,
     "paper_passivity": _paper_passivity,
+    "paper_passivity_moving": _paper_passivity_moving,
 }
 
 
