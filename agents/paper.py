@@ -482,6 +482,12 @@ def summarize(
     held = tr["human_active"] > 0
     active = tr["passivity_active"] > 0
     T_before = np.concatenate([[cfg.T0], T[:-1]])  # T(k), the tank the step's row saw
+    tip = np.column_stack([tr["tip_x"], tr["tip_y"], tr["tip_z"]])
+    kr = _last(held)  # the last step held: what the tool does once let go
+    travel = speed = math.nan
+    if 0 <= kr < t.size - 1:
+        travel = float(np.linalg.norm(tip[-1] - tip[kr]))
+        speed = float(np.linalg.norm(np.diff(tip[kr:], axis=0), axis=1).max() / dt)
     out: dict[str, Any] = {
         "experiment": name,
         "duration_s": float(t[-1]),
@@ -508,6 +514,8 @@ def summarize(
         "steps_at_cap": int((T >= cfg.T_max - 1e-12).sum()),
         "correction_max_row_inactive": _max(tr["correction"][~active]),
         "admittance_speed_max_m_s": float(tr["admittance_speed"].max()),
+        "tip_travel_after_release_m": travel,
+        "tip_speed_max_after_release_m_s": speed,
         "qp_weight_max": float(tr["qp_weight"].max()),
         "steps_W_capped": int((tr["qp_weight"] >= cfg.W_max * (1.0 - 1e-12)).sum()),
         "steps_at_speed_bound": int(tr["at_speed_bound"].sum()),
@@ -1006,6 +1014,7 @@ def _plot_no_tank(result, fig, reference: ExperimentResult | None):
         fontsize=8,
         arrowprops={"arrowstyle": "->", "color": "0.3"},
     )
+    ax1.set_ylim(min(-0.1, float(tr["tank_energy"].min()) - 0.1), 1.5)
     ax1.set_ylabel("tank energy [J]")
     ax1.legend(loc="lower left", fontsize=7.5)
     _events(ax1, _passivity_events(result))
