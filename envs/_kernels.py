@@ -1,40 +1,36 @@
-"""Compiled kernels (numba) of the environment's per-step geometry: one call each instead of
-a dozen numpy calls on arrays of 3 to 30 entries (0.3-1 us apiece).
+"""The environment's per-step arithmetic, compiled (numba): each computation exists once, here.
 
-* :func:`update_state` replaces the numpy code of ``CollabUR10eEnv._update_state`` and
-  ``_update_points``: the observation buffer's q, qd, p, goal - p, obstacle - p, the points of
-  the capsule segments closest to the obstacle centre and their distances.
-* :func:`jacobians` replaces ``mujoco.mj_jacSite`` (the TCP Jacobian) and the ``mujoco.mj_jac``
-  calls of ``robot_state()`` (one per robot point): MuJoCo's own formula, ``jacp[:, i] =
-  cdof_lin_i + cdof_ang_i x (point - subtree_com[root])`` and ``jacr[:, i] = cdof_ang_i`` over
-  the point's body's dof chain, from ``data.cdof`` and ``data.subtree_com``.
+* :func:`update_state`: the observation buffer's q, qd, p, goal - p, obstacle - p, and the
+  points of the capsule segments closest to the obstacle centre with their distances.
+* :func:`tcp_jacobian` and :func:`point_jacobians`: the TCP Jacobian and the robot points'
+  translational Jacobians, by MuJoCo's own formula (``mj_jac``): ``jacp[:, i] = cdof_lin_i +
+  cdof_ang_i x (point - subtree_com[root])`` and ``jacr[:, i] = cdof_ang_i`` over the point's
+  body's dof chain, from ``data.cdof`` and ``data.subtree_com``.
+* :func:`table_points`: each capsule's lowest surface point and the Jacobian of its segment's
+  lower end (``robot_state(table_points=True)``).
+* :func:`clamp_setpoints`: the anti-wind-up clamp of the integral servos.
+* :func:`add_inertial_wrench`: the tool's inertial wrench, added to the F/T reading (the sensor
+  model's matrix products stay numpy's BLAS calls in the environment).
 
-* :func:`table_points` replaces ``CollabUR10eEnv._update_table_points``'s loop (the capsules'
-  lowest points and the ``mj_jac`` of the lower segment ends, for ``robot_state(table_points=
-  True)``).
-* :func:`clamp_setpoints` and :func:`add_inertial_wrench`: the anti-wind-up clamp of the
-  integral servos and the tool's inertial wrench added to the F/T wrench (formerly Python scalar
-  code; the F/T conversion's matrix products stay numpy's BLAS calls, whose fused multiply-adds
-  a kernel would not reproduce: the closed loop with the filter turns a last-bit change of the
-  wrench into a visibly different trajectory).
+Why compiled: each is a dozen numpy calls on arrays of 3 to 30 entries (0.3-1 us apiece); as
+numpy/MuJoCo calls the raw step takes 44 us instead of 25 us and ``robot_state()`` 6.7 us instead
+of 1.6 us (``python -m scripts.env_speed``, one run, numpy forms of base 366ab7c). The results
+are bit-identical to the numpy forms (numpy's elementwise operations, its sums over 3 entries in
+index order, MuJoCo's ``mju_cross``; no fused multiply-add): ``tests/test_env_kernels.py`` checks
+them against numpy oracles and MuJoCo's ``mj_jac`` on many states.
 
-All do the same floating-point operations in the same order as the code they replace (numpy's
-elementwise operations, its sums over 3 entries in index order, MuJoCo's ``mju_cross``; no fused
-multiply-add): the results are bit-identical, which ``tests/test_env_kernels.py`` checks against
-the numpy code and MuJoCo on many states. The environment keeps the numpy code and uses it when
-numba is missing.
-
-Compiled on the first environment with explicit signatures and cached on disk (``cache=True``).
+numba is a dependency: :func:`kernels` compiles (or loads from numba's on-disk cache) on the first
+environment, so that ``import envs`` stays light; without numba it raises ``ImportError``.
 """
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
+from typing import Any, Literal, NamedTuple
 
-__all__ = ["kernels"]
-
-_KERNELS: tuple | None = None
-_LOADED = False
+__all__ = ["Kernels", "kernels"]
 
 
 def update_state(qpos, qvel, tcp, goal, obs_pos, xpos, xmat, lo, half, radii, obs, P, dists):
@@ -111,32 +107,25 @@ def _point_jacobian(cdof, com, x0, x1, x2, last_dof, dof_parent, jacp, jacr, has
         i = dof_parent[i]
 
 
-def jacobians(
-    cdof,
-    subtree_com,
-    dof_parent,
-    tcp,
-    tcp_dof,
-    tcp_root,
-    P_r,
-    rows,
-    last_dof,
-    root,
-    J,
-    points,
-    pjac,
-):
-    """The TCP Jacobian ``J`` (6, nv) and the robot points with their Jacobians.
+def tcp_jacobian(cdof, subtree_com, dof_parent, tcp, tcp_dof, tcp_root, J):
+    """The TCP Jacobian ``J`` (6, nv), rows [linear; angular] (``mj_jacSite``'s values).
 
     ``cdof`` (nv, 6), ``subtree_com`` (nbody, 3), ``dof_parent`` (nv,): the data's and the
     model's; ``tcp`` (3,) the TCP, on a body whose dof chain ends at ``tcp_dof`` and whose root
-    body is ``tcp_root``; ``P_r`` (r, 3) the points of :func:`update_state`, ``rows`` (k,) the
-    record's rows in it, ``last_dof``, ``root`` (k,) per point. Outputs: ``J`` (rows [linear;
-    angular]), ``points`` (k, 3) = ``P_r[rows]``, ``pjac`` (k, 3, nv), row 0 = ``J[:3]``.
+    body is ``tcp_root``.
     """
-    _point_jacobian(
-        cdof, subtree_com[tcp_root], tcp[0], tcp[1], tcp[2], tcp_dof, dof_parent, J[:3], J[3:], True
-    )
+    com = subtree_com[tcp_root]
+    _point_jacobian(cdof, com, tcp[0], tcp[1], tcp[2], tcp_dof, dof_parent, J[:3], J[3:], True)
+
+
+def point_jacobians(cdof, subtree_com, dof_parent, P_r, rows, last_dof, root, J, points, pjac):
+    """The robot points ``points`` (k, 3) = ``P_r[rows]`` and their translational Jacobians
+    ``pjac`` (k, 3, nv) (``mj_jac``'s values); row 0 is the TCP, whose Jacobian ``J[:3]`` (of
+    :func:`tcp_jacobian`) is copied.
+
+    ``P_r`` (r, 3): the points of :func:`update_state`; ``rows`` (k,) the record's rows in it,
+    ``last_dof``, ``root`` (k,) per point: its body's dof chain end and root body.
+    """
     nv = J.shape[1]
     for i in range(rows.shape[0]):
         r = rows[i]
@@ -149,18 +138,8 @@ def jacobians(
                 for j in range(nv):
                     pjac[0, a, j] = J[a, j]
         else:
-            _point_jacobian(
-                cdof,
-                subtree_com[root[i]],
-                x0,
-                x1,
-                x2,
-                last_dof[i],
-                dof_parent,
-                pjac[i],
-                pjac[i],
-                False,
-            )
+            com = subtree_com[root[i]]
+            _point_jacobian(cdof, com, x0, x1, x2, last_dof[i], dof_parent, pjac[i], pjac[i], False)
 
 
 def table_points(
@@ -226,38 +205,45 @@ def add_inertial_wrench(acc, mass, gravity, com, tcp, omega, R, inertia, w):
     w[5] += rx * fy - ry * fx + (R[6] * b0 + R[7] * b1 + R[8] * b2) + (wx * ly - wy * lx)
 
 
-def kernels() -> tuple | None:
-    """The compiled ``(update_state, jacobians, clamp_setpoints, add_inertial_wrench,
-    table_points)``, made
-    on the first call (loaded from numba's on-disk cache, or compiled, a few seconds, after an
-    install or an edit of this file); None if numba is not installed (the environment then runs
-    its numpy code, and the last two uncompiled)."""
-    global _KERNELS, _LOADED
-    if not _LOADED:
-        _LOADED = True
-        try:
-            import numba
-            from numba import types as t
-        except ImportError:  # pragma: no cover - numba is a dependency
-            return None
-        f8, i8, b1 = t.float64, t.int64, t.boolean
-        v, va = t.Array(f8, 1, "C"), t.Array(f8, 1, "A")
-        m2, m2a = t.Array(f8, 2, "C"), t.Array(f8, 2, "A")
-        m3 = t.Array(f8, 3, "C")
-        iv = t.Array(i8, 1, "C")
-        jit = dict(cache=True, nogil=True, error_model="numpy")
-        g = globals()
-        g["_point_jacobian"] = numba.njit(
-            t.none(m2, va, f8, f8, f8, i8, iv, m2a, m2a, b1), inline="always", **jit
-        )(_point_jacobian)
-        upd = numba.njit(f8(v, v, v, v, v, m2, m2, i8, v, v, v, m2, v), **jit)(update_state)
-        jac = numba.njit(t.none(m2, m2, iv, v, i8, i8, m2, iv, iv, iv, m2, m2, m3), **jit)(
-            jacobians
-        )
-        clamp = numba.njit(t.none(v, v, v), **jit)(clamp_setpoints)
-        inertial = numba.njit(t.none(v, f8, v, v, v, v, v, v, v), **jit)(add_inertial_wrench)
-        table = numba.njit(t.none(m2, m2, iv, v, v, m2, m2, iv, iv, iv, m2, m3), **jit)(
-            table_points
-        )
-        _KERNELS = (upd, jac, clamp, inertial, table)
-    return _KERNELS
+class Kernels(NamedTuple):
+    """The compiled functions of this module, by name."""
+
+    update_state: Callable[..., float]
+    tcp_jacobian: Callable[..., None]
+    point_jacobians: Callable[..., None]
+    table_points: Callable[..., None]
+    clamp_setpoints: Callable[..., None]
+    add_inertial_wrench: Callable[..., None]
+
+
+@functools.cache
+def kernels() -> Kernels:
+    """The compiled functions, made on the first call: loaded from numba's on-disk cache, or
+    compiled (a few seconds) after an install or an edit of this file."""
+    try:
+        import numba
+        from numba import types as t
+    except ImportError as exc:  # pragma: no cover - numba is a dependency
+        raise ImportError(
+            "the environment needs numba (a dependency of collab-ur10e): pip install numba"
+        ) from exc
+
+    def jit(sig: Any, fn: Callable[..., Any], inline: Literal["never", "always"] = "never") -> Any:
+        return numba.njit(sig, cache=True, nogil=True, error_model="numpy", inline=inline)(fn)
+
+    f8, i8, b1, none = t.float64, t.int64, t.boolean, t.none
+    v, va = t.Array(f8, 1, "C"), t.Array(f8, 1, "A")
+    m2, m2a = t.Array(f8, 2, "C"), t.Array(f8, 2, "A")
+    m3 = t.Array(f8, 3, "C")
+    iv = t.Array(i8, 1, "C")
+    # the callers below resolve the module global at compile time: the compiled helper, inlined
+    global _point_jacobian
+    _point_jacobian = jit(none(m2, va, f8, f8, f8, i8, iv, m2a, m2a, b1), _point_jacobian, "always")
+    return Kernels(
+        update_state=jit(f8(v, v, v, v, v, m2, m2, i8, v, v, v, m2, v), update_state),
+        tcp_jacobian=jit(none(m2, m2, iv, v, i8, i8, m2), tcp_jacobian),
+        point_jacobians=jit(none(m2, m2, iv, m2, iv, iv, iv, m2, m2, m3), point_jacobians),
+        table_points=jit(none(m2, m2, iv, v, v, m2, m2, iv, iv, iv, m2, m3), table_points),
+        clamp_setpoints=jit(none(v, v, v), clamp_setpoints),
+        add_inertial_wrench=jit(none(v, f8, v, v, v, v, v, v, v), add_inertial_wrench),
+    )

@@ -6,13 +6,14 @@ import math
 import time
 from dataclasses import dataclass, replace
 from os import path
+from typing import Any
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces, utils
 
-from envs import _kernels
+from envs._kernels import Kernels, kernels
 from envs.kinematics import JOINT_NAMES, QD_MAX
 from envs.scenarios import Scenario, make_scenario
 
@@ -65,18 +66,13 @@ _DIVERGENCE_WARNINGS = (
 # MuJoCo's state pickled with the environment: time, qpos, qvel, act, warm start, ctrl, applied
 # forces (the operator's xfrc), equality flags, mocap poses, userdata.
 _MJ_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
-# Attributes never pickled: MuJoCo's model and data (rebuilt from the constructor arguments) and
-# the rendering objects (recreated lazily); views into MjData (``_v_*``, and every other array
-# that is a view of a buffer) are bound anew by the rebuilt environment.
+# Attributes never pickled: MuJoCo's model and data (rebuilt from the constructor arguments), the
+# compiled kernels and the rendering objects (recreated lazily); views into MjData (``_v_*``, and
+# every other array that is a view of a buffer) are bound anew by the rebuilt environment.
 _NOT_PICKLED = frozenset(
-    {"model", "data", "_renderer", "_viewer", "_ezpickle_args", "_ezpickle_kwargs"}
+    {"model", "data", "_k", "_renderer", "_viewer", "_ezpickle_args", "_ezpickle_kwargs"}
 )
 _DATA_FLAGS = ("flg_energypos", "flg_energyvel", "flg_rnepost", "flg_subtreevel")
-# envs._kernels.kernels(): (update_state, jacobians, clamp_setpoints, add_inertial_wrench,
-# table_points)
-# compiled, or None (numba missing: the numpy and mj_jac code runs, the last two uncompiled, the
-# same values); loaded by the first environment
-_KERNELS: tuple | None = None
 
 
 def _data_arrays(d: mujoco.MjData) -> dict[str, np.ndarray]:
@@ -140,9 +136,10 @@ class RobotState:
 
     def copy(self) -> RobotState:
         """A record with its own copies of every array."""
-        return replace(
-            self, **{k: v.copy() for k, v in vars(self).items() if isinstance(v, np.ndarray)}
-        )
+        arrays: dict[str, Any] = {
+            k: v.copy() for k, v in vars(self).items() if isinstance(v, np.ndarray)
+        }
+        return replace(self, **arrays)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -157,6 +154,35 @@ def _all_finite(a: np.ndarray) -> bool:
     finite only if every entry is (NaN and inf propagate); only a finite sum's overflow (entries
     near 1e308) goes on to the elementwise test."""
     return math.isfinite(sum(a.tolist())) or bool(np.isfinite(a).all())
+
+
+def _check_arguments(
+    scenario: object,
+    frame_skip: int,
+    goal_tolerance: float,
+    ft_noise_std: tuple[float, float],
+    ft_bias: np.ndarray | None,
+    ft_dropout: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Validate the environment's arguments (``ValueError`` naming the bad one); returns the
+    F/T noise std (2,) and bias (6,) as float arrays."""
+    if isinstance(scenario, str):
+        make_scenario(scenario, np.random.default_rng(0))  # validates the name
+    elif not isinstance(scenario, Scenario):
+        raise ValueError(f"scenario must be a name or a Scenario, got {type(scenario).__name__}")
+    if int(frame_skip) != frame_skip or frame_skip < 1:
+        raise ValueError(f"frame_skip must be a positive integer, got {frame_skip!r}")
+    if not goal_tolerance > 0:
+        raise ValueError(f"goal_tolerance must be > 0, got {goal_tolerance!r}")
+    noise = np.asarray(ft_noise_std, dtype=np.float64).reshape(-1)
+    if noise.shape != (2,) or np.any(noise < 0) or not np.all(np.isfinite(noise)):
+        raise ValueError(f"ft_noise_std must be (force_std, torque_std) >= 0, got {ft_noise_std!r}")
+    bias = np.zeros(6) if ft_bias is None else np.asarray(ft_bias, dtype=np.float64)
+    if bias.shape != (6,) or not np.all(np.isfinite(bias)):
+        raise ValueError(f"ft_bias must be a finite (6,) vector, got {ft_bias!r}")
+    if not 0.0 <= ft_dropout <= 1.0:
+        raise ValueError(f"ft_dropout must be a probability, got {ft_dropout!r}")
+    return noise, bias
 
 
 class CollabUR10eEnv(gym.Env, utils.EzPickle):
@@ -305,27 +331,9 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
                 f"render_mode must be one of {self.metadata['render_modes']} or None, "
                 f"got {render_mode!r}"
             )
-        if isinstance(scenario, str):
-            make_scenario(scenario, np.random.default_rng(0))  # validates the name
-        elif not isinstance(scenario, Scenario):
-            raise ValueError(
-                f"scenario must be a name or a Scenario, got {type(scenario).__name__}"
-            )
-        if int(frame_skip) != frame_skip or frame_skip < 1:
-            raise ValueError(f"frame_skip must be a positive integer, got {frame_skip!r}")
-        if not goal_tolerance > 0:
-            raise ValueError(f"goal_tolerance must be > 0, got {goal_tolerance!r}")
-        noise = np.asarray(ft_noise_std, dtype=np.float64).reshape(-1)
-        if noise.shape != (2,) or np.any(noise < 0) or not np.all(np.isfinite(noise)):
-            raise ValueError(
-                f"ft_noise_std must be (force_std, torque_std) >= 0, got {ft_noise_std!r}"
-            )
-        bias = np.zeros(6) if ft_bias is None else np.asarray(ft_bias, dtype=np.float64)
-        if bias.shape != (6,) or not np.all(np.isfinite(bias)):
-            raise ValueError(f"ft_bias must be a finite (6,) vector, got {ft_bias!r}")
-        if not 0.0 <= ft_dropout <= 1.0:
-            raise ValueError(f"ft_dropout must be a probability, got {ft_dropout!r}")
-
+        noise, bias = _check_arguments(
+            scenario, frame_skip, goal_tolerance, ft_noise_std, ft_bias, ft_dropout
+        )
         self.scenario_spec = scenario
         self.render_mode = render_mode
         self.width, self.height, self.camera = int(width), int(height), camera
@@ -342,7 +350,24 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self.ft_compensate_inertia = bool(ft_compensate_inertia)
         self._ft_noisy = bool(np.any(self._ft_std > 0) or np.any(bias != 0) or ft_dropout > 0)
 
-        # --- model, once -------------------------------------------------------------------
+        self._load_model(xml_file)
+        self._init_points()
+        self._init_buffers()
+        self._k: Kernels = kernels()
+        self._bind_views()
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
+        self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float64)
+        self._obs_high, self._obs_low = OBS_HIGH.copy(), -OBS_HIGH
+
+        self.scenario: Scenario | None = None
+        self._ft_rng = np.random.default_rng(0)
+        self._n_clipped = 0
+        self._renderer: mujoco.Renderer | None = None
+        self._viewer: Any = None
+        self._last_sync = 0.0
+
+    def _load_model(self, xml_file: str) -> None:
+        """The MuJoCo model and data, the joint and sensor layout it must have, its constants."""
         self.model = mujoco.MjModel.from_xml_path(xml_file)
         self.model.opt.timestep = 0.002 / self.frame_skip
         self.data = mujoco.MjData(self.model)
@@ -377,31 +402,46 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._tool_inertia = m.body_inertia[self._tool].copy()  # principal moments [kg m^2]
         self._f_adr = m.sensor_adr[m.sensor("ft_force").id]
         self._t_adr = m.sensor_adr[m.sensor("ft_torque").id]
+        if self._t_adr != self._f_adr + 3:
+            raise ValueError("the torque sensor must follow the force sensor in the MJCF")
+        if np.any(m.opt.gravity[:2] != 0):
+            raise ValueError("gravity must point along the world z axis")
+        self._gravity = m.opt.gravity.copy()  # [m/s^2]
         self._mocap = {n: m.body_mocapid[m.body(n).id] for n in ("goal", "obstacle", "hand")}
-        # robot points: row 0 the TCP (a geom at the site, half length 0), then the capsules.
-        # The per-step math runs on the contiguous geom range that holds them (a slice is far
-        # cheaper than a gather); other geoms of the range get radius -inf (distance +inf).
+        self._obstacle_geom = m.geom("obstacle_geom").id
+        table = m.geom("table").id
+        self.table_height = float(m.geom_pos[table, 2] + m.geom_size[table, 2])  # [m]
+
+    def _init_points(self) -> None:
+        """The robot points: row 0 the TCP (a geom at the site, half length 0), then the capsules.
+
+        The per-step math runs on the contiguous geom range that holds them (a slice is far
+        cheaper than a gather); other geoms of the range get radius -inf (distance +inf).
+        """
+        m = self.model
         self._geoms = np.array([m.geom("tcp_point").id] + [m.geom(n).id for n in POINT_GEOMS])
         self._geom_bodies = [int(b) for b in m.geom_bodyid[self._geoms]]
         lo, hi = int(self._geoms.min()), int(self._geoms.max()) + 1
         self._gslice = slice(lo, hi)
         self._rows = self._geoms - lo  # record row i = range row _rows[i]
-        k = len(self._geoms)
         self._radii = np.concatenate([[0.0], m.geom_size[self._geoms[1:], 0]])  # [m]
         self._half_r = np.zeros(hi - lo)  # segment half lengths [m]
         self._half_r[self._rows[1:]] = m.geom_size[self._geoms[1:], 1]
-        self._neg_half_r = -self._half_r
         self._radii_r = np.full(hi - lo, -np.inf)
         self._radii_r[self._rows] = self._radii
-        self._P_r = np.zeros((hi - lo, 3))
+        self._P_r = np.zeros((hi - lo, 3))  # the closest points [m] and their distances [m]
         self._dists_r = np.zeros(hi - lo)
-        self._E_r = np.zeros((hi - lo, 3))  # scratch of _update_points
-        self._EA_r = np.zeros((hi - lo, 3))
-        self._s_r = np.zeros(hi - lo)
-        self._obstacle_geom = m.geom("obstacle_geom").id
+        # the capsules' lowest points (robot_state(table_points=True)): geom ids, half lengths
+        # and radii [m]
+        caps = self._geoms[1:]
+        self._table_geoms = caps.astype(np.int64)
+        self._table_half = m.geom_size[caps, 1].copy()
+        self._table_radii = m.geom_size[caps, 0].copy()
 
-        # --- preallocated buffers (the RobotState arrays); q, qd, p, obstacle_vel are views of
-        # the observation buffer, which step() returns a copy of ------------------------------
+    def _init_buffers(self) -> None:
+        """The preallocated buffers (the RobotState arrays); q, qd, p, obstacle_vel are views of
+        the observation buffer, which step() returns a copy of."""
+        k, c = len(self._geoms), len(self._table_geoms)
         self._obsbuf = np.zeros(OBS_DIM)
         self._q = self._obsbuf[OBS_SLICES["q"]]
         self._qd = self._obsbuf[OBS_SLICES["qd"]]
@@ -412,20 +452,9 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._points = np.zeros((k, 3))
         self._pjac = np.zeros((k, 3, 6))
         self._pjac_valid = False
-        # the capsules' lowest points (robot_state(table_points=True)): (geom, body, half
-        # length, radius) each; the table top's height
-        caps = self._geoms[1:]
-        self._table_geoms = [
-            (int(g), int(m.geom_bodyid[g]), float(m.geom_size[g, 1]), float(m.geom_size[g, 0]))
-            for g in caps
-        ]
-        self._tpoints = np.zeros((len(caps), 3))
-        self._tjac = np.zeros((len(caps), 3, 6))
-        self._tend = np.zeros(3)
+        self._tpoints = np.zeros((c, 3))
+        self._tjac = np.zeros((c, 3, 6))
         self._tjac_valid = False
-        table = m.geom("table").id
-        self.table_height = float(m.geom_pos[table, 2] + m.geom_size[table, 2])  # [m]
-        self._ones3 = np.ones(3)
         self._obstacle_distance = np.inf
         self._obs_pos = np.zeros(3)
         self._goal = np.zeros(3)
@@ -433,24 +462,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._ft_acc = np.zeros(6)  # tool acceleration [rot; lin] at its CoM, world frame
         self._ft_loc = np.zeros(6)  # scratch of _read_wrench: the sample in the sensor frame
         self._ft_tmp = np.zeros(6)
-        self._gravity = m.opt.gravity.copy()  # [m/s^2]
         self._human_force = np.zeros(3)
         self._human_active = False
-        self._bind_views()
-        global _KERNELS
-        if _KERNELS is None:
-            _KERNELS = _kernels.kernels()
-
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
-        self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float64)
-        self._obs_high, self._obs_low = OBS_HIGH.copy(), -OBS_HIGH
-
-        self.scenario: Scenario | None = None
-        self._ft_rng = np.random.default_rng(0)
-        self._n_clipped = 0
-        self._renderer = None
-        self._viewer = None
-        self._last_sync = 0.0
 
     # ------------------------------------------------------------------------------------------
     # Gymnasium API
@@ -659,34 +672,24 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         """
         if self.scenario is None:
             raise RuntimeError("call reset() before robot_state()")
+        J = self._tcp_jacobian()
         if not self._pjac_valid:
-            if _KERNELS is not None:  # the same values as below, in one call
-                _KERNELS[1](*self._v_jac_kargs)
-                self._J_valid = True
-            else:
-                m, d = self.model, self.data
-                np.take(self._P_r, self._rows, axis=0, out=self._points)
-                self._tcp_jacobian()
-                self._pjac[0] = self._v_Jp
-                jac = mujoco.mj_jac
-                for jacp, point, body in self._v_jac_args:  # views bound once (_bind_views)
-                    jac(m, d, jacp, None, point, body)
+            self._k.point_jacobians(*self._v_point_jac_args)
             self._pjac_valid = True
-        # positional, in the field order (t, dt, q, qd, p, J, points, point_jacobians,
-        # point_radii, obstacle_pos, obstacle_vel, obstacle_radius, goal_pos, wrench,
-        # table_height, table_points, table_point_jacobians): keywords cost twice as much
         tp = tj = None
         if table_points:
-            if not self._tjac_valid:
-                self._update_table_points()
+            if not self._tjac_valid:  # the lowest points and the Jacobians of the segment ends
+                self._k.table_points(*self._v_table_args)
+                self._tjac_valid = True
             tp, tj = self._tpoints, self._tjac
+        # positional, in the field order: keywords cost twice as much
         return RobotState(
             float(self.data.time),
             self.dt,
             self._q,
             self._qd,
             self._p,
-            self._tcp_jacobian(),
+            J,
             self._points,
             self._pjac,
             self._radii,
@@ -699,31 +702,6 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             tp,
             tj,
         )
-
-    def _update_table_points(self) -> None:
-        """Each capsule's lowest surface point (the lower end of its segment, minus its radius
-        in z) and the Jacobian of that end, into ``_tpoints`` and ``_tjac``
-        (``envs._kernels.table_points``, compiled: the same values)."""
-        if _KERNELS is not None:
-            _KERNELS[4](*self._v_table_kargs)
-            self._tjac_valid = True
-            return
-        self._update_table_points_numpy()
-
-    def _update_table_points_numpy(self) -> None:
-        """:meth:`_update_table_points` with ``mujoco.mj_jac`` (the kernel's reference)."""
-        m, d = self.model, self.data
-        jac = mujoco.mj_jac
-        end = self._tend
-        for i, (g, body, half, r) in enumerate(self._table_geoms):
-            axis_z = d.geom_xmat[g, 8]  # the segment's axis (local z), its world z component
-            sign = -half if axis_z >= 0.0 else half  # towards the lower end
-            np.multiply(d.geom_xmat[g, 2::3], sign, out=end)
-            end += d.geom_xpos[g]
-            jac(m, d, self._tjac[i], None, end, body)
-            self._tpoints[i] = end
-            self._tpoints[i, 2] -= r
-        self._tjac_valid = True
 
     # ------------------------------------------------------------------------------------------
     # internals
@@ -747,15 +725,14 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         return a
 
     def _bind_views(self) -> None:
-        """Views into MjData (fixed buffers) and constants of the F/T conversion, once."""
-        m, d = self.model, self.data
+        """Views into MjData (fixed buffers), the kernels' arguments and the F/T constants, once
+        (again on unpickling, for the new data)."""
+        d = self.data
         self._v_qpos, self._v_qvel, self._v_act = d.qpos, d.qvel, d.act
         self._v_ctrl, self._v_ctrl_i = d.ctrl[:6], d.ctrl[6:]
         self._v_tcp = d.site_xpos[self._tcp]
-        self._v_ft_R = d.site_xmat[self._ft_site].reshape(3, 3)
-        if self._t_adr != self._f_adr + 3:
-            raise ValueError("the torque sensor must follow the force sensor in the MJCF")
         self._v_ft = d.sensordata[self._f_adr : self._f_adr + 6]
+        self._v_ft_R = d.site_xmat[self._ft_site].reshape(3, 3)
         self._v_ft_Rz = self._v_ft_R[2]  # the sensor frame's axes' world z components
         self._v_ft_RT = self._v_ft_R.T
         self._v_ft_loc23 = self._ft_loc.reshape(2, 3)
@@ -766,21 +743,27 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._v_tool_omega = d.cvel[self._tool, :3]  # its angular velocity, world frame
         self._v_mocap_obs = d.mocap_pos[self._mocap["obstacle"]]
         self._v_mocap_hand = d.mocap_pos[self._mocap["hand"]]
-        self._v_geom_xpos, self._v_geom_xmat = d.geom_xpos, d.geom_xmat
-        g = self._gslice
-        self._v_C = d.geom_xpos[g]  # (r, 3) the point range's segment centres
-        self._v_A = d.geom_xmat[g, 2::3]  # (r, 3) their axes (local z), unit
-        self._v_s_col = self._s_r[:, None]
-        # the observation buffer's relative positions; the TCP Jacobian's halves
         self._v_goal_rel = self._obsbuf[OBS_SLICES["goal_rel"]]
-        self._v_obs_rel = self._obsbuf[OBS_SLICES["obstacle_rel"]]
-        self._v_Jp, self._v_Jr = self._J[:3], self._J[3:]
-        # mj_jac's arguments per robot point but the TCP: (jacp out (3, 6), point (3,), body)
-        self._v_jac_args = [
-            (self._pjac[i], self._points[i], self._geom_bodies[i])
-            for i in range(1, len(self._points))
-        ]
-        # the kernels' arguments (envs._kernels), in their order
+        self._bind_kernel_args()
+        self._ft_M, self._ft_G = self._ft_constants()
+
+    def _bind_kernel_args(self) -> None:
+        """The arguments of the kernels (``envs._kernels``), in their order: views and constants."""
+        m, d = self.model, self.data
+
+        def last_dof(body: int) -> int:  # the end of the body's dof chain (mj_jac's start)
+            while body and not m.body_dofnum[body]:
+                body = int(m.body_parentid[body])
+            return int(m.body_dofadr[body] + m.body_dofnum[body] - 1) if body else -1
+
+        def chains(bodies: list[int]) -> tuple[np.ndarray, np.ndarray]:  # (last dof, root) each
+            last = np.array([last_dof(b) for b in bodies], dtype=np.int64)
+            return last, m.body_rootid[bodies].astype(np.int64)
+
+        dof_parent = m.dof_parentid.astype(np.int64)
+        tcp_body = int(m.site_bodyid[self._tcp])
+        point_last, point_root = chains(self._geom_bodies)
+        table_last, table_root = chains([int(b) for b in m.geom_bodyid[self._table_geoms]])
         self._v_state_args = (
             d.qpos,
             d.qvel,
@@ -789,75 +772,74 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             self._obs_pos,
             d.geom_xpos,
             d.geom_xmat,
-            g.start,
+            self._gslice.start,
             self._half_r,
             self._radii_r,
             self._obsbuf,
             self._P_r,
             self._dists_r,
         )
-
-        def last_dof(body: int) -> int:  # the end of the body's dof chain (mj_jac's start)
-            while body and not m.body_dofnum[body]:
-                body = int(m.body_parentid[body])
-            return int(m.body_dofadr[body] + m.body_dofnum[body] - 1) if body else -1
-
-        tcp_body = int(m.site_bodyid[self._tcp])
-        self._v_jac_kargs = (
+        self._v_tcp_jac_args = (
             d.cdof,
             d.subtree_com,
-            m.dof_parentid.astype(np.int64),
+            dof_parent,
             self._v_tcp,
             last_dof(tcp_body),
             int(m.body_rootid[tcp_body]),
+            self._J,
+        )
+        self._v_point_jac_args = (
+            d.cdof,
+            d.subtree_com,
+            dof_parent,
             self._P_r,
             self._rows,
-            np.array([last_dof(b) for b in self._geom_bodies], dtype=np.int64),
-            m.body_rootid[self._geom_bodies].astype(np.int64),
+            point_last,
+            point_root,
             self._J,
             self._points,
             self._pjac,
         )
-        tg = self._table_geoms  # (geom, body, half length, radius) per capsule
-        self._v_table_kargs = (
+        self._v_table_args = (
             d.geom_xpos,
             d.geom_xmat,
-            np.array([g for g, _, _, _ in tg], dtype=np.int64),
-            np.array([h for _, _, h, _ in tg]),
-            np.array([r for _, _, _, r in tg]),
+            self._table_geoms,
+            self._table_half,
+            self._table_radii,
             d.cdof,
             d.subtree_com,
-            self._v_jac_kargs[2],
-            np.array([last_dof(b) for _, b, _, _ in tg], dtype=np.int64),
-            np.array([m.body_rootid[b] for _, b, _, _ in tg], dtype=np.int64),
+            dof_parent,
+            table_last,
+            table_root,
             self._tpoints,
             self._tjac,
         )
-        # F/T conversion, in the sensor frame (fixed in the tool): with s = [force; torque about
-        # the sensor origin] the flange exerts on the tool and g_l the tool weight in that frame,
-        # the environment's wrench about the TCP is  M s - G g_l  (tool at quasi-equilibrium).
+
+    def _ft_constants(self) -> tuple[np.ndarray, np.ndarray]:
+        """The F/T conversion ``(M, G)``, in the sensor frame (fixed in the tool): with s =
+        [force; torque about the sensor origin] the flange exerts on the tool and g_l the tool
+        weight in that frame, the environment's wrench about the TCP is ``M s - G g_l`` (tool at
+        quasi-equilibrium); the weight in the sensor frame is ``R^T (m g) = m g_z R[2, :]``
+        (gravity along world z)."""
+        m, d = self.model, self.data
         mujoco.mj_kinematics(m, d)
         R = d.site_xmat[self._ft_site].reshape(3, 3)
         tcp = d.site_xpos[self._tcp]
         r_l = R.T @ (d.site_xpos[self._ft_site] - tcp)  # sensor origin - TCP
         c_l = R.T @ (d.xipos[self._tool] - tcp)  # tool CoM - TCP
 
-        def skew(v):
+        def skew(v: np.ndarray) -> np.ndarray:
             return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
-        self._ft_M = -np.block([[np.eye(3), np.zeros((3, 3))], [skew(r_l), np.eye(3)]])
-        # weight in the sensor frame = R^T (m g) = m g_z R[2, :] (gravity along world z)
-        if np.any(m.opt.gravity[:2] != 0):
-            raise ValueError("gravity must point along the world z axis")
-        self._ft_G = self._tool_mass * m.opt.gravity[2] * np.vstack([np.eye(3), skew(c_l)])
+        M = -np.block([[np.eye(3), np.zeros((3, 3))], [skew(r_l), np.eye(3)]])
+        G = self._tool_mass * m.opt.gravity[2] * np.vstack([np.eye(3), skew(c_l)])
+        return M, G
 
     def _clamp_setpoints(self) -> None:
         """Anti-wind-up: each integral servo's setpoint within ``q +- tau_max / kp`` of its joint
         (a joint held back, by the table or a torque limit, does not lurch when released).
-        ``envs._kernels.clamp_setpoints``, compiled (or as Python without numba)."""
-        (_KERNELS[2] if _KERNELS is not None else _kernels.clamp_setpoints)(
-            self._v_qpos, self._v_act, self._act_margin
-        )
+        ``envs._kernels.clamp_setpoints``)."""
+        self._k.clamp_setpoints(self._v_qpos, self._v_act, self._act_margin)
 
     def _divergence_reason(self) -> str:
         w = self.data.warning
@@ -879,6 +861,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
     def _scene_at(self, t: float, kinematics_done: bool = False) -> None:
         """Move obstacle and hand to time t, run the position/velocity stages, apply F_h(t)."""
         sc = self.scenario
+        if sc is None:  # pragma: no cover - reset() draws the scenario first
+            raise RuntimeError("no scenario: call reset()")
         pos, vel = sc.obstacle.pos_vel(t)
         self._obs_pos[:] = pos
         self._obs_vel[:] = vel
@@ -904,7 +888,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
     def _tcp_jacobian(self) -> np.ndarray:
         """TCP Jacobian (6, 6) of the current kinematics, computed once per step."""
         if not self._J_valid:
-            mujoco.mj_jacSite(self.model, self.data, self._v_Jp, self._v_Jr, self._tcp)
+            self._k.tcp_jacobian(*self._v_tcp_jac_args)
             self._J_valid = True
         return self._J
 
@@ -930,7 +914,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             mujoco.mj_objectAcceleration(
                 self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self._tool, acc, 0
             )
-            (_KERNELS[3] if _KERNELS is not None else _kernels.add_inertial_wrench)(
+            self._k.add_inertial_wrench(
                 acc,
                 self._tool_mass,
                 self._gravity,
@@ -947,50 +931,12 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             if self.ft_dropout > 0 and rng.random() < self.ft_dropout:
                 w[:] = np.nan
 
-    def _update_points(self) -> None:
-        """Closest points of the capsule segments to the obstacle centre, and distances.
-
-        Every operation writes into a buffer bound once (``_bind_views``): no temporaries.
-        """
-        C = self._v_C  # (r, 3) segment centres (the TCP's: a point)
-        A = self._v_A  # (r, 3) segment axes (local z), unit
-        o = self._obs_pos
-        E, EA, s, ones3 = self._E_r, self._EA_r, self._s_r, self._ones3
-        np.subtract(o, C, out=E)
-        np.matmul(np.multiply(E, A, out=EA), ones3, out=s)  # (r,) projection on the axis,
-        np.maximum(np.minimum(s, self._half_r, out=s), self._neg_half_r, out=s)  # clipped
-        P = self._P_r
-        np.multiply(A, self._v_s_col, out=P)
-        np.add(P, C, out=P)
-        np.subtract(P, o, out=E)
-        d = self._dists_r
-        np.sqrt(np.matmul(np.multiply(E, E, out=EA), ones3, out=d), out=d)
-        np.subtract(d, self._radii_r, out=d)
-        dl = d.tolist()
-        # Python's min of the floats (numpy's min, a reduction, costs more), NaN as numpy's would
-        # give (a NaN makes the sum NaN; no entry is -inf)
-        self._obstacle_distance = math.nan if math.isnan(sum(dl)) else min(dl)
-
     def _update_state(self) -> None:
         """The observation buffer (but the wrench) and the robot points of the current
-        kinematics; the point Jacobians become stale. One compiled call (``envs._kernels``)
-        when numba is there, else :meth:`_update_state_numpy`: the same values."""
-        if _KERNELS is not None:
-            self._obstacle_distance = _KERNELS[0](*self._v_state_args)
-        else:
-            self._update_state_numpy()
+        kinematics (``envs._kernels.update_state``); the point Jacobians become stale."""
+        self._obstacle_distance = self._k.update_state(*self._v_state_args)
         self._pjac_valid = False
         self._tjac_valid = False
-
-    def _update_state_numpy(self) -> None:
-        """:meth:`_update_state` in numpy (the reference of ``envs._kernels.update_state``)."""
-        self._q[:] = self._v_qpos
-        self._qd[:] = self._v_qvel
-        p = self._p
-        p[:] = self._v_tcp
-        np.subtract(self._goal, p, out=self._v_goal_rel)
-        np.subtract(self._obs_pos, p, out=self._v_obs_rel)
-        self._update_points()
 
     def _get_obs(self, finite: bool | None = None) -> np.ndarray:
         """The clipped observation; ``finite``: whether the wrench is (None: tested here)."""

@@ -39,6 +39,7 @@ import numpy as np
 
 from envs.human import (
     HandWaypoints,
+    IntentPath,
     InteractionWindow,
     PushPull,
     SimulatedHuman,
@@ -109,7 +110,12 @@ def _paper_guided(rng, clearance) -> Scenario:
 
 
 def _paper_obstacle(rng, clearance) -> Scenario:
-    obstacle = LinearPass(start=[0.80, -0.55, 0.33], end=[0.80, 1.45, 0.33], t_start=0.0, t_end=8.0)
+    obstacle = LinearPass(
+        start=np.array([0.80, -0.55, 0.33]),
+        end=np.array([0.80, 1.45, 0.33]),
+        t_start=0.0,
+        t_end=8.0,
+    )
     return Scenario(
         "paper_obstacle", Q_START.copy(), PAPER_GOAL.copy(), obstacle, terminate_on_success=False
     )
@@ -121,7 +127,7 @@ def _paper_passivity(rng, clearance) -> Scenario:
         "paper_passivity",
         Q_START.copy(),
         PAPER_GOAL.copy(),
-        Static([0.75, -0.35, 0.35]),
+        Static(np.array([0.75, -0.35, 0.35])),
         human=SimulatedHuman(windows=(window,)),
         terminate_on_success=False,
     )
@@ -153,15 +159,15 @@ def _sample_obstacle(rng: np.random.Generator, p0: np.ndarray) -> ObstacleTrajec
         a, b = point(), point()
         speed = rng.uniform(0.1, 0.3)
         t0 = rng.uniform(0.0, 3.0)
-        return LinearPass(a, b, t0, t0 + max(np.linalg.norm(b - a) / speed, 0.5))
+        return LinearPass(a, b, t0, t0 + max(float(np.linalg.norm(b - a)) / speed, 0.5))
     if kind == 2:
         r = rng.uniform(0.1, 0.3)
         c = point(0.6 + r, 1.2)
         period = rng.choice([-1.0, 1.0]) * rng.uniform(4.0, 10.0)
         return Circle(c, r, period, rng.uniform(0, 2 * np.pi))
-    r = rng.uniform(0.6, 1.2, size=5)
+    radii = rng.uniform(0.6, 1.2, size=5)
     az = az0 + rng.uniform(-1.0, 1.0, size=5) * np.deg2rad(90.0)
-    pts = np.stack([r * np.cos(az), r * np.sin(az), rng.uniform(0.1, 0.9, size=5)], axis=1)
+    pts = np.stack([radii * np.cos(az), radii * np.sin(az), rng.uniform(0.1, 0.9, size=5)], axis=1)
     times = np.concatenate([[0.0], np.cumsum(rng.uniform(1.5, 3.0, size=4))])
     # straight segments between two points outside the base cylinder may still cut it: the
     # caller's check rejects those
@@ -198,6 +204,7 @@ def _default(rng: np.random.Generator, clearance) -> Scenario:
         if t + length > 9.0:
             break
         kind = int(rng.integers(3))
+        path: IntentPath
         if kind == 0:
             path = TowardsPoint(_sample_goal(rng, p0), duration=rng.uniform(0.8, 2.0))
         elif kind == 1:
