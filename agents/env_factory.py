@@ -18,11 +18,12 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 
 from agents.wrappers import ActionRepeat
+from envs.collab_ur10e import CollabUR10eEnv
 
 __all__ = [
     "ENV_ID",
@@ -175,7 +176,7 @@ def _filter_kwargs(env: gym.Env, filter_config: dict[str, Any]) -> dict[str, Any
     kwargs = {k: v for k, v in filter_config.items() if k in _WRAPPER_KEYS}
     fields = {k: v for k, v in filter_config.items() if k not in _WRAPPER_KEYS}
     if fields:
-        base = env.unwrapped
+        base = cast(CollabUR10eEnv, env.unwrapped)
         fields = {"dt": float(base.dt), "qd_max": tuple(float(v) for v in base.qd_max), **fields}
         kwargs["config"] = FilterConfig(**fields)
     return kwargs

@@ -54,12 +54,13 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
 
 import envs  # noqa: F401  (registers CollabUR10e-v0)
+from envs.collab_ur10e import CollabUR10eEnv
 from envs.human import (
     HandWaypoints,
     IntentPath,
@@ -239,6 +240,8 @@ def scenario_for(name: str, time_scale: float = 1.0) -> Scenario:
     sc = make_scenario(sp.scene, np.random.default_rng(0))
     if sp.scene == "paper_passivity":
         (w,) = sc.human.windows
+        if not isinstance(w.path, TowardsObstacle):  # pragma: no cover - the env's scene
+            raise TypeError(f"the passivity scene's path is {type(w.path).__name__}")
         path = TowardsObstacleAndBack(
             stop_distance=w.path.stop_distance, approach=2.0, hold=1.5, back=2.5
         )
@@ -266,7 +269,11 @@ def scenario_for(name: str, time_scale: float = 1.0) -> Scenario:
 
 
 def filter_config(
-    name: str, dt: float, qd_max: Sequence[float], time_scale: float = 1.0, **overrides: Any
+    name: str,
+    dt: float,
+    qd_max: Sequence[float] | np.ndarray,
+    time_scale: float = 1.0,
+    **overrides: Any,
 ) -> FilterConfig:
     """The :class:`filters.FilterConfig` of experiment ``name`` (paper defaults + the spec's
     changes + ``overrides``), the CBF rates divided by ``time_scale``."""
@@ -307,7 +314,7 @@ def run_experiment(name: str, time_scale: float = 1.0, **overrides: Any) -> Expe
     sc = scenario_for(name, time_scale)
     n_steps = int(round(sp.duration * time_scale / DT))
     base_env = gym.make("CollabUR10e-v0", scenario=sc, max_episode_steps=n_steps)
-    u = base_env.unwrapped
+    u = cast(CollabUR10eEnv, base_env.unwrapped)
     if not math.isclose(u.dt, DT):
         raise ValueError(f"the environment's dt = {u.dt} differs from {DT}")
     cfg = filter_config(name, u.dt, u.qd_max, time_scale, **overrides)

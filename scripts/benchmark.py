@@ -320,78 +320,57 @@ def solve_alone(recs: list[Recording], variants: list[tuple[str, str, dict]]) ->
 # ------------------------------------------------------------------------------------------
 # 2. environment throughput
 # ------------------------------------------------------------------------------------------
-def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
-    import gymnasium as gym
+def _episode_runner(env, actions: np.ndarray, seed: int):
+    """A function timing one pass of ``actions`` through ``env`` [s per step]."""
+    env.reset(seed=seed)
+
+    def run():
+        t0 = _pc()
+        for a in actions:
+            _, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                env.reset()
+        return (_pc() - t0) / len(actions)
+
+    return run
+
+
+def _vec_runner(venv, actions: np.ndarray, seed: int):
+    """A function timing one pass of ``actions`` (steps, n, 6) through ``venv`` [s per env step]."""
+    venv.reset(seed=seed)
+
+    def run():
+        t0 = _pc()
+        for a in actions:
+            venv.step(a)
+        return (_pc() - t0) / actions.shape[0] / actions.shape[1]
+
+    return run
+
+
+def _mj_step_runner(steps: int):
+    """A function timing ``steps`` bare ``mj_step`` of the model from the start pose [s each]."""
     import mujoco
 
     import envs
-    from filters import FilterConfig, TankCBFSafetyFilter
-
-    def make_raw():
-        return gym.make("CollabUR10e-v0", max_episode_steps=10**9)
-
-    def make_filtered(solver=None):
-        def f():
-            base = make_raw()
-            cfg = None if solver is None else FilterConfig(solver=solver)
-            return TankCBFSafetyFilter(base, cfg)
-
-        return f
-
-    rng = np.random.default_rng(seed)
-    actions = rng.uniform(-1, 1, (steps, 6)).astype(np.float32)
-
-    def runner(env):
-        env.reset(seed=seed)
-
-        def run():
-            t0 = _pc()
-            for a in actions:
-                _, _, term, trunc, _ = env.step(a)
-                if term or trunc:
-                    env.reset()
-            return (_pc() - t0) / steps
-
-        return run
-
-    def vec_runner(n):
-        venv = gym.vector.SyncVectorEnv([make_filtered() for _ in range(n)])
-        venv.reset(seed=seed)
-        acts = rng.uniform(-1, 1, (steps, n, 6)).astype(np.float32)
-
-        def run():
-            t0 = _pc()
-            for a in acts:
-                venv.step(a)
-            return (_pc() - t0) / (steps * n)  # per env step
-
-        return run, venv
 
     model = mujoco.MjModel.from_xml_path(envs.DEFAULT_XML)
     data = mujoco.MjData(model)
     data.qpos[:] = envs.scenarios.Q_START
     mujoco.mj_forward(model, data)
 
-    def mj():
+    def run():
         t0 = _pc()
         for _ in range(steps):
             mujoco.mj_step(model, data)
         return (_pc() - t0) / steps
 
-    raw_env, filt_env, piqp_env = make_raw(), make_filtered()(), make_filtered("piqp")()
-    vec_run, venv = vec_runner(4)
-    variants = {
-        "mj_step": mj,
-        "raw_env": runner(raw_env),
-        "filtered_env": runner(filt_env),
-        "filtered_env_piqp": runner(piqp_env),
-        "filtered_vec4": vec_run,
-    }
-    times = {k: [] for k in variants}
-    for _ in range(blocks):
-        for k, fn in variants.items():
-            times[k].append(fn())
-    # where the filtered step goes: each part timed inside the wrapper's step (wall clock)
+    return run
+
+
+def _filtered_step_parts(filt_env, actions: np.ndarray, seed: int) -> dict[str, float]:
+    """Where the filtered step goes [us]: each part timed inside the wrapper's step (wall
+    clock), the methods replaced on this environment by timed ones."""
     parts: dict[str, float] = {}
 
     def timed(obj, name, key):
@@ -410,17 +389,52 @@ def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
     timed(filt_env.env.unwrapped, "robot_state", "env.robot_state()")
     timed(filt_env.filter, "evaluate", "filter.evaluate (the new state, for info)")
     filt_env.reset(seed=seed)
-    n_parts = min(steps, 2000)
     t0 = _pc()
-    for a in actions[:n_parts]:
+    for a in actions:
         filt_env.step(a)
-    whole = (_pc() - t0) / n_parts
-    out_parts = {k: v / n_parts * 1e6 for k, v in parts.items()}
-    out_parts["rest of the wrapper"] = whole * 1e6 - sum(out_parts.values())
-    out_parts["whole filtered step"] = whole * 1e6
+    whole = (_pc() - t0) / len(actions)
+    out = {k: v / len(actions) * 1e6 for k, v in parts.items()}
+    out["rest of the wrapper"] = whole * 1e6 - sum(out.values())
+    out["whole filtered step"] = whole * 1e6
+    return out
+
+
+def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
+    """The raw, filtered (DAQP, PIQP) and vectorised filtered environment's step and a bare
+    ``mj_step``, interleaved in ``blocks`` blocks of ``steps`` steps (the medians), with the
+    ratios and the parts of the filtered step."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401  (registers the id)
+    from filters import FilterConfig, TankCBFSafetyFilter
+
+    def make_raw():
+        return gym.make("CollabUR10e-v0", max_episode_steps=10**9)
+
+    def make_filtered(solver=None):
+        cfg = None if solver is None else FilterConfig(solver=solver)
+        return TankCBFSafetyFilter(make_raw(), cfg)
+
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-1, 1, (steps, 6)).astype(np.float32)
+    raw_env, filt_env, piqp_env = make_raw(), make_filtered(), make_filtered("piqp")
+    venv = gym.vector.SyncVectorEnv([make_filtered for _ in range(4)])
+    vec_actions = rng.uniform(-1, 1, (steps, 4, 6)).astype(np.float32)
+    variants = {
+        "mj_step": _mj_step_runner(steps),
+        "raw_env": _episode_runner(raw_env, actions, seed),
+        "filtered_env": _episode_runner(filt_env, actions, seed),
+        "filtered_env_piqp": _episode_runner(piqp_env, actions, seed),
+        "filtered_vec4": _vec_runner(venv, vec_actions, seed),
+    }
+    times: dict[str, list[float]] = {k: [] for k in variants}
+    for _ in range(blocks):
+        for k, fn in variants.items():
+            times[k].append(fn())
+    parts = _filtered_step_parts(filt_env, actions[: min(steps, 2000)], seed)
     for e in (raw_env, filt_env, piqp_env, venv):
         e.close()
-    out = {}
+    out: dict[str, Any] = {}
     for k, t in times.items():
         med = float(np.median(t))
         out[k] = {
@@ -430,10 +444,8 @@ def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
         }
     raw = out["raw_env"]["us_per_step"]
     out["ratio_filtered_over_raw"] = out["filtered_env"]["us_per_step"] / raw
-    out["ratio_filtered_piqp_over_raw"] = (
-        out["filtered_env_piqp"]["us_per_step"] / out["raw_env"]["us_per_step"]
-    )
-    out["filtered_step_parts_us"] = out_parts
+    out["ratio_filtered_piqp_over_raw"] = out["filtered_env_piqp"]["us_per_step"] / raw
+    out["filtered_step_parts_us"] = parts
     out["default_solver"] = FilterConfig().solver
     return out
 
