@@ -9,12 +9,16 @@
 * :func:`table_points`: each capsule's lowest surface point and the Jacobian of its segment's
   lower end (``robot_state(table_points=True)``).
 * :func:`clamp_setpoints`: the anti-wind-up clamp of the integral servos.
-* :func:`add_inertial_wrench`: the tool's inertial wrench, added to the F/T reading (the sensor
-  model's matrix products stay numpy's BLAS calls in the environment).
+* :func:`add_inertial_wrench`: the tool's inertial wrench, added to the F/T reading. The sensor
+  model's matrix products stay numpy's BLAS calls in the environment: a kernel would not
+  reproduce their fused multiply-adds, and the closed loop with the filter turns a last-bit change
+  of the wrench into a visibly different trajectory.
 
-Why compiled: each is a dozen numpy calls on arrays of 3 to 30 entries (0.3-1 us apiece); as
-numpy/MuJoCo calls the raw step takes 44 us instead of 25 us and ``robot_state()`` 6.7 us instead
-of 1.6 us (``python -m scripts.env_speed``, one run, numpy forms of base 366ab7c). The results
+Why compiled: each is a dozen numpy calls on arrays of 3 to 30 entries (0.3-1 us apiece). With
+the numpy/MuJoCo forms instead, the raw step took 44 us instead of 25 us and ``robot_state()``
+6.7 us instead of 1.6 us; each kernel alone bought 4% (the Jacobians, but 4x on
+``robot_state()``) to 53% (the state update) of the raw step (``scripts.env_speed.measure``, 3 x
+10,000 steps, base 366ab7c with and without its kernels, interleaved in one run). The results
 are bit-identical to the numpy forms (numpy's elementwise operations, its sums over 3 entries in
 index order, MuJoCo's ``mju_cross``; no fused multiply-add): ``tests/test_env_kernels.py`` checks
 them against numpy oracles and MuJoCo's ``mj_jac`` on many states.
@@ -223,7 +227,7 @@ def kernels() -> Kernels:
     try:
         import numba
         from numba import types as t
-    except ImportError as exc:  # pragma: no cover - numba is a dependency
+    except ImportError as exc:  # numba is a dependency
         raise ImportError(
             "the environment needs numba (a dependency of collab-ur10e): pip install numba"
         ) from exc

@@ -75,7 +75,7 @@ def _obs(goal_rel=(0.0, 0.0, 0.0), obstacle_rel=(1.0, 0.0, 0.0), q=None) -> np.n
     return obs
 
 
-def test_registry():
+def test_every_listed_policy_is_built_by_name_and_others_raise():
     assert list_policies() == ["chase_obstacle", "goal_p", "random", "zero"]
     for name in list_policies():
         assert make_policy(name).name == name
@@ -222,7 +222,7 @@ def test_action_repeat_aggregates_the_worst_value():
     assert trunc and info["n_inner_steps"] == 1 and r == 1.0
 
 
-def test_action_repeat_without_filter_keys():
+def test_action_repeat_aggregates_an_env_without_the_filter():
     infos = [{"cost": 0.0, "obstacle_distance": 0.5}, {"cost": 1.0, "obstacle_distance": 0.1}]
     env = ActionRepeat(_StandIn(infos), repeat=2)
     env.reset()
@@ -231,14 +231,14 @@ def test_action_repeat_without_filter_keys():
     assert info["n_qp_failures"] == 0 and info["obstacle_distance"] == 0.1
 
 
-def test_action_repeat_validates():
+def test_action_repeat_rejects_a_repeat_below_one():
     with pytest.raises(ValueError, match="repeat must be an integer >= 1"):
         ActionRepeat(_StandIn([{}]), repeat=0)
     env = ActionRepeat(_StandIn([{}]), repeat=3)
     assert env._saved_kwargs["repeat"] == 3
 
 
-def test_qp_failed():
+def test_qp_failed_is_true_only_for_a_failed_status():
     assert not qp_failed("solved") and not qp_failed(None) and not qp_failed(True)
     assert qp_failed("fallback") and qp_failed("failed") and qp_failed(False)
 

@@ -2,12 +2,14 @@
 
 import importlib
 import pathlib
+import re
 import warnings
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+from helpers import check_command
 
 import envs
 from envs.scenarios import Q_START, Scenario
@@ -37,7 +39,7 @@ def test_registration_is_idempotent_and_entry_point_resolves():
     assert callable(getattr(importlib.import_module(mod), fn))
 
 
-def test_spaces_and_dt():
+def test_spaces_are_the_documented_boxes_and_dt_is_2_ms():
     env = gym.make("CollabUR10e-v0")
     assert env.action_space == gym.spaces.Box(-1, 1, (6,), np.float32)
     assert env.observation_space.shape == (30,) and env.observation_space.dtype == np.float64
@@ -71,7 +73,7 @@ def test_observation_layout_matches_the_record():
     )
 
 
-def test_robot_state_record_fields():
+def test_robot_state_record_has_the_documented_shapes():
     env = gym.make("CollabUR10e-v0")
     env.reset(seed=0)
     s = env.unwrapped.robot_state()
@@ -369,7 +371,7 @@ def test_divergence_ends_the_episode_with_a_reason(tmp_path, monkeypatch):
     assert not term and "termination_reason" not in info
 
 
-def test_scenario_object_and_bad_arguments():
+def test_bad_scenario_render_mode_and_frame_skip_raise():
     env = gym.make("CollabUR10e-v0", scenario="paper_obstacle")
     env.reset(seed=0)
     assert env.unwrapped.scenario.name == "paper_obstacle"
@@ -421,13 +423,28 @@ def test_render_rgb_array_offscreen_and_close():
     env.close()  # twice is fine
 
 
-def test_demo_and_speed_scripts_run(capsys):
-    from scripts import demo, env_speed
+def test_demo_command_prints_the_course_of_the_episode():
+    out = check_command(
+        "scripts.demo",
+        "--scenario",
+        "paper_obstacle",
+        "--seed",
+        "0",
+        "--seconds",
+        "0.2",
+        "--no-compare",
+    )
+    assert "scenario 'paper_obstacle' (seed 0)" in out and "WITH the filter" in out
+    assert "end: time limit after 100 steps" in out
 
-    info = demo.run("paper_obstacle", seed=0, seconds=0.2)
-    assert "distance_to_goal" in info
-    out = capsys.readouterr().out
-    assert "scenario 'paper_obstacle'" in out and "end: time limit" in out
-    r = env_speed.measure(steps=200)
-    assert set(r) == {"mj_step", "env_step_raw", "env_step_wrapped", "robot_state"}
-    assert all(0 < v < 1e-2 for v in r.values())
+
+def test_env_speed_command_prints_every_figure():
+    out = check_command("scripts.env_speed", "--steps", "200")
+    times = dict(re.findall(r"^(\S.*?\))\s+([0-9.]+) us", out, re.MULTILINE))
+    assert set(times) == {
+        "mj_step (bare model)",
+        "env.unwrapped.step (raw)",
+        "env.step (gym.make wrappers)",
+        "robot_state() (fresh)",
+    }
+    assert all(0 < float(t) < 1e4 for t in times.values())  # [us]

@@ -4,9 +4,12 @@ the same formulas (bit for bit: the same operations in the same order) and MuJoC
 
 from __future__ import annotations
 
+import sys
+
 import gymnasium as gym
 import mujoco
 import numpy as np
+import pytest
 
 import envs
 from envs._kernels import kernels
@@ -170,3 +173,9 @@ def test_kernels_are_compiled_once_and_named():
     k = kernels()
     assert kernels() is k and isinstance(k, envs._kernels.Kernels)
     assert all(hasattr(f, "signatures") and len(f.signatures) == 1 for f in k)
+
+
+def test_without_numba_the_kernels_raise_an_import_error_naming_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "numba", None)  # `import numba` now fails
+    with pytest.raises(ImportError, match="the environment needs numba"):
+        envs._kernels.kernels.__wrapped__()  # the uncached body of kernels()

@@ -48,7 +48,7 @@ def test_zero_pose_is_stretched_horizontally():
     assert T[2, 3] == pytest.approx(0.1807 - 0.11985, abs=1e-9)
 
 
-def test_names_limits_masses():
+def test_joint_names_limits_and_masses_are_the_ur10e_data():
     m, _ = _model()
     for i, name in enumerate(kin.JOINT_NAMES):
         j = m.joint(name)
@@ -217,7 +217,7 @@ def test_table_contact_shows_on_the_sensor():
     assert u.robot_state().p[2] > -0.01  # and the tool does not go through
 
 
-def test_ft_bias_noise_and_dropout():
+def test_ft_bias_noise_and_dropout_show_in_the_reading():
     env, u = _held_env(ft_bias=[1, 2, 3, 0.1, 0.2, 0.3], ft_noise_std=(0.5, 0.05))
     ws = []
     for _ in range(400):

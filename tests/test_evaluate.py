@@ -9,12 +9,12 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from helpers import check_command
 
 import envs  # noqa: F401
 from agents import RL_FILTER_CONFIG, EnvConfig, evaluate, make_env, make_policy, summarize
 from agents.evaluation import format_table, run_episode
 from filters import FilterConfig, TankCBFSafetyFilter
-from scripts import evaluate as evaluate_script
 
 REPEAT = 10
 MAX_INNER = 600  # 1.2 s episodes
@@ -134,27 +134,14 @@ def test_summary_aggregates_episodes():
         summarize([])
 
 
-def test_evaluate_script_for_a_scripted_policy(tmp_path, capsys):
-    report = evaluate_script.main(
-        [
-            "--policy",
-            "chase_obstacle",
-            "--filter",
-            "both",
-            "--episodes",
-            "2",
-            "--seed",
-            "7",
-            "--max-steps",
-            "30",
-            "--out",
-            str(tmp_path),
-        ]
+def test_evaluate_command_compares_a_scripted_policy_with_and_without_the_filter(tmp_path):
+    printed = check_command(
+        "scripts.evaluate",
+        *("--policy", "chase_obstacle", "--filter", "both", "--episodes", "2", "--seed", "7"),
+        *("--max-steps", "30", "--out", str(tmp_path)),
     )
-    printed = capsys.readouterr().out
     assert "violation steps" in printed and "filter_on" in printed
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary == json.loads(json.dumps(report))
     on, off = (summary["runs"][k]["summary"] for k in ("filter_on", "filter_off"))
     assert on["length_mean"] == off["length_mean"] == 30
     assert on["violation_steps_total"] <= off["violation_steps_total"]

@@ -12,9 +12,9 @@ import json
 
 import numpy as np
 import pytest
+from helpers import run_command
 
 from agents import paper
-from scripts import paper_experiments
 
 TIME_SCALE = 0.5
 EPS, D_MIN = 0.1, 0.25
@@ -23,7 +23,9 @@ EPS, D_MIN = 0.1, 0.25
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    code = paper_experiments.main(["--out", str(out), "--time-scale", str(TIME_SCALE)])
+    code = run_command(
+        "scripts.paper_experiments", "--out", str(out), "--time-scale", str(TIME_SCALE)
+    ).returncode
     traces = {}
     for name in paper.EXPERIMENTS:
         with (out / f"{name}.csv").open() as f:
@@ -97,11 +99,11 @@ def test_table_lists_every_experiment(run):
     assert all(n in table for n in paper.EXPERIMENTS) and "FAILED" not in table
 
 
-def test_bad_names_are_rejected():
+def test_unknown_experiment_names_are_rejected():
     with pytest.raises(ValueError, match="unknown experiment 'nope'"):
         paper.spec("nope")
-    with pytest.raises(SystemExit):
-        paper_experiments.main(["--out", "/tmp/unused", "nope"])
+    r = run_command("scripts.paper_experiments", "--out", "/tmp/unused", "nope")
+    assert r.returncode == 2 and "unknown experiment(s) ['nope']" in r.stderr
     with pytest.raises(ValueError, match="time_scale"):
         paper.run_experiment("guided", time_scale=0.0)
 

@@ -9,10 +9,10 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from helpers import check_command, run_command  # noqa: E402
+
 from agents import EnvConfig, load_run_config, make_env  # noqa: E402
 from agents.training import load_model  # noqa: E402
-from scripts import evaluate as evaluate_script  # noqa: E402
-from scripts import train as train_script  # noqa: E402
 
 # short episodes (100 filter steps = 10 policy steps) so a few hundred steps finish episodes
 ENV_KWARGS = '{"max_episode_steps": 100}'
@@ -35,22 +35,10 @@ TINY = {
 @pytest.mark.parametrize("algo", ["sac", "ppo"])
 def test_tiny_training_under_the_filter(algo, tmp_path):
     out = tmp_path / algo
-    run = train_script.main(
-        [
-            "--algo",
-            algo,
-            "--timesteps",
-            "200",
-            "--seed",
-            "0",
-            "--out",
-            str(out),
-            "--env-kwargs",
-            ENV_KWARGS,
-            "--hyperparams",
-            json.dumps(TINY[algo]),
-            "--no-progress-bar",
-        ]
+    check_command(
+        "scripts.train",
+        *("--algo", algo, "--timesteps", "200", "--seed", "0", "--out", str(out)),
+        *("--env-kwargs", ENV_KWARGS, "--hyperparams", json.dumps(TINY[algo]), "--no-progress-bar"),
     )
     # saved: model, config that rebuilds the env, safety totals, TensorBoard events
     assert (out / "model.zip").exists() and (out / "training_safety.json").exists()
@@ -59,7 +47,7 @@ def test_tiny_training_under_the_filter(algo, tmp_path):
     assert config["algo"] == algo and config["env"]["use_filter"] is True
     assert config["timesteps_done"] >= 200 and config["wall_time_s"] > 0
     safety = json.loads((out / "training_safety.json").read_text())
-    assert safety == run["training_safety"]
+    assert safety == config["training_safety"]
     assert safety["episodes"] >= 10 and safety["inner_steps_total"] >= 2000
     assert safety["qp_failures_total"] == 0
     assert safety["min_tank_energy"] is not None and safety["min_tank_energy"] >= 0.1 - 1e-9
@@ -88,9 +76,11 @@ def test_tiny_training_under_the_filter(algo, tmp_path):
 
     # evaluate the saved model with and without the filter
     eval_dir = tmp_path / f"eval_{algo}"
-    report = evaluate_script.main(
-        ["--model", str(out), "--filter", "both", "--episodes", "2", "--out", str(eval_dir)]
+    check_command(
+        "scripts.evaluate",
+        *("--model", str(out), "--filter", "both", "--episodes", "2", "--out", str(eval_dir)),
     )
+    report = json.loads((eval_dir / "summary.json").read_text())
     assert set(report["runs"]) == {"filter_on", "filter_off"}
     for label, run_report in report["runs"].items():
         s = run_report["summary"]
@@ -100,15 +90,15 @@ def test_tiny_training_under_the_filter(algo, tmp_path):
     assert report["runs"]["filter_on"]["summary"]["tank_energy_min"] >= 0.1 - 1e-9
     lines = (eval_dir / "episodes.csv").read_text().splitlines()
     assert len(lines) == 1 + 4 and lines[0].startswith("run,episode,seed,return")
-    evaluate_script.main(["--training-curves", str(out), "--out", str(eval_dir)])
+    check_command("scripts.evaluate", "--training-curves", str(out), "--out", str(eval_dir))
     assert (eval_dir / "eval_training.png").stat().st_size > 10_000
 
 
 def test_train_rejects_bad_arguments(tmp_path):
-    with pytest.raises(SystemExit):
-        train_script.main(["--algo", "dqn", "--out", str(tmp_path)])
-    with pytest.raises(SystemExit):
-        train_script.main(["--hyperparams", "[1, 2]", "--out", str(tmp_path)])
+    r = run_command("scripts.train", "--algo", "dqn", "--out", str(tmp_path))
+    assert r.returncode == 2 and "invalid choice: 'dqn'" in r.stderr
+    r = run_command("scripts.train", "--hyperparams", "[1, 2]", "--out", str(tmp_path))
+    assert r.returncode == 2 and "--hyperparams" in r.stderr
     from agents.training import train
 
     with pytest.raises(ValueError, match="timesteps must be a positive integer"):
@@ -118,28 +108,18 @@ def test_train_rejects_bad_arguments(tmp_path):
 @pytest.mark.slow
 def test_tiny_training_with_subprocess_envs(tmp_path):
     out = tmp_path / "sac2"
-    run = train_script.main(
-        [
-            "--algo",
-            "sac",
-            "--timesteps",
-            "200",
-            "--n-envs",
-            "2",
-            "--out",
-            str(out),
-            "--env-kwargs",
-            ENV_KWARGS,
-            "--hyperparams",
-            json.dumps(TINY["sac"]),
-            "--no-progress-bar",
-        ]
+    check_command(
+        "scripts.train",
+        *("--algo", "sac", "--timesteps", "200", "--n-envs", "2", "--out", str(out)),
+        *("--env-kwargs", ENV_KWARGS, "--hyperparams", json.dumps(TINY["sac"])),
+        "--no-progress-bar",
     )
+    run = load_run_config(out)
     assert run["n_envs"] == 2 and (out / "model.zip").exists()
     assert run["training_safety"]["episodes"] >= 10
 
 
-def test_env_config_round_trip(tmp_path):
+def test_env_config_survives_the_run_config_round_trip(tmp_path):
     from agents import save_run_config
 
     cfg = EnvConfig(
