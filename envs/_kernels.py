@@ -2,10 +2,11 @@
 
 * :func:`update_state`: the observation buffer's q, qd, p, goal - p, obstacle - p, and the
   points of the capsule segments closest to the obstacle centre with their distances.
-* :func:`tcp_jacobian` and :func:`point_jacobians`: the TCP Jacobian and the robot points'
-  translational Jacobians, by MuJoCo's own formula (``mj_jac``): ``jacp[:, i] = cdof_lin_i +
-  cdof_ang_i x (point - subtree_com[root])`` and ``jacr[:, i] = cdof_ang_i`` over the point's
-  body's dof chain, from ``data.cdof`` and ``data.subtree_com``.
+* :func:`tcp_jacobian`: the TCP Jacobian (for the operator's force); :func:`jacobians`: that and
+  the robot points' translational Jacobians (for ``robot_state()``). Both by MuJoCo's own formula
+  (``mj_jac``, :func:`_point_jacobian`): ``jacp[:, i] = cdof_lin_i + cdof_ang_i x (point -
+  subtree_com[root])`` and ``jacr[:, i] = cdof_ang_i`` over the point's body's dof chain, from
+  ``data.cdof`` and ``data.subtree_com``.
 * :func:`table_points`: each capsule's lowest surface point and the Jacobian of its segment's
   lower end (``robot_state(table_points=True)``).
 * :func:`clamp_setpoints`: the anti-wind-up clamp of the integral servos.
@@ -122,14 +123,30 @@ def tcp_jacobian(cdof, subtree_com, dof_parent, tcp, tcp_dof, tcp_root, J):
     _point_jacobian(cdof, com, tcp[0], tcp[1], tcp[2], tcp_dof, dof_parent, J[:3], J[3:], True)
 
 
-def point_jacobians(cdof, subtree_com, dof_parent, P_r, rows, last_dof, root, J, points, pjac):
-    """The robot points ``points`` (k, 3) = ``P_r[rows]`` and their translational Jacobians
-    ``pjac`` (k, 3, nv) (``mj_jac``'s values); row 0 is the TCP, whose Jacobian ``J[:3]`` (of
-    :func:`tcp_jacobian`) is copied.
+def jacobians(
+    cdof,
+    subtree_com,
+    dof_parent,
+    tcp,
+    tcp_dof,
+    tcp_root,
+    P_r,
+    rows,
+    last_dof,
+    root,
+    J,
+    points,
+    pjac,
+):
+    """The TCP Jacobian ``J`` (as :func:`tcp_jacobian`), the robot points ``points`` (k, 3) =
+    ``P_r[rows]`` and their translational Jacobians ``pjac`` (k, 3, nv) (``mj_jac``'s values) in
+    one call: row 0 is the TCP, whose ``J[:3]`` is copied.
 
-    ``P_r`` (r, 3): the points of :func:`update_state`; ``rows`` (k,) the record's rows in it,
-    ``last_dof``, ``root`` (k,) per point: its body's dof chain end and root body.
+    The first six arguments are :func:`tcp_jacobian`'s; ``P_r`` (r, 3): the points of
+    :func:`update_state`; ``rows`` (k,) the record's rows in it, ``last_dof``, ``root`` (k,) per
+    point: its body's dof chain end and root body.
     """
+    tcp_jacobian(cdof, subtree_com, dof_parent, tcp, tcp_dof, tcp_root, J)
     nv = J.shape[1]
     for i in range(rows.shape[0]):
         r = rows[i]
@@ -214,7 +231,7 @@ class Kernels(NamedTuple):
 
     update_state: Callable[..., float]
     tcp_jacobian: Callable[..., None]
-    point_jacobians: Callable[..., None]
+    jacobians: Callable[..., None]
     table_points: Callable[..., None]
     clamp_setpoints: Callable[..., None]
     add_inertial_wrench: Callable[..., None]
@@ -240,13 +257,15 @@ def kernels() -> Kernels:
     m2, m2a = t.Array(f8, 2, "C"), t.Array(f8, 2, "A")
     m3 = t.Array(f8, 3, "C")
     iv = t.Array(i8, 1, "C")
-    # the callers below resolve the module global at compile time: the compiled helper, inlined
-    global _point_jacobian
+    # A kernel resolves the module globals it calls when it is compiled: the callees first, as
+    # compiled functions inlined into their callers (and tcp_jacobian a kernel of its own too).
+    global _point_jacobian, tcp_jacobian
     _point_jacobian = jit(none(m2, va, f8, f8, f8, i8, iv, m2a, m2a, b1), _point_jacobian, "always")
+    tcp_jacobian = jit(none(m2, m2, iv, v, i8, i8, m2), tcp_jacobian, "always")
     return Kernels(
         update_state=jit(f8(v, v, v, v, v, m2, m2, i8, v, v, v, m2, v), update_state),
-        tcp_jacobian=jit(none(m2, m2, iv, v, i8, i8, m2), tcp_jacobian),
-        point_jacobians=jit(none(m2, m2, iv, m2, iv, iv, iv, m2, m2, m3), point_jacobians),
+        tcp_jacobian=tcp_jacobian,
+        jacobians=jit(none(m2, m2, iv, v, i8, i8, m2, iv, iv, iv, m2, m2, m3), jacobians),
         table_points=jit(none(m2, m2, iv, v, v, m2, m2, iv, iv, iv, m2, m3), table_points),
         clamp_setpoints=jit(none(v, v, v), clamp_setpoints),
         add_inertial_wrench=jit(none(v, f8, v, v, v, v, v, v, v), add_inertial_wrench),

@@ -672,10 +672,9 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         """
         if self.scenario is None:
             raise RuntimeError("call reset() before robot_state()")
-        J = self._tcp_jacobian()
-        if not self._pjac_valid:
-            self._k.point_jacobians(*self._v_point_jac_args)
-            self._pjac_valid = True
+        if not self._pjac_valid:  # the TCP's and the points' Jacobians, in one call
+            self._k.jacobians(*self._v_jac_args)
+            self._J_valid = self._pjac_valid = True
         tp = tj = None
         if table_points:
             if not self._tjac_valid:  # the lowest points and the Jacobians of the segment ends
@@ -689,7 +688,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             self._q,
             self._qd,
             self._p,
-            J,
+            self._J,
             self._points,
             self._pjac,
             self._radii,
@@ -788,10 +787,8 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             int(m.body_rootid[tcp_body]),
             self._J,
         )
-        self._v_point_jac_args = (
-            d.cdof,
-            d.subtree_com,
-            dof_parent,
+        self._v_jac_args = (
+            *self._v_tcp_jac_args[:-1],
             self._P_r,
             self._rows,
             point_last,
