@@ -58,12 +58,13 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
 
 import envs  # noqa: F401  (registers CollabUR10e-v0)
+from envs.collab_ur10e import CollabUR10eEnv
 from envs.human import (
     HandWaypoints,
     IntentPath,
@@ -297,6 +298,8 @@ def scenario_for(name: str, time_scale: float = 1.0) -> Scenario:
     sc = make_scenario(sp.scene, np.random.default_rng(0))
     if sp.name == "passivity_capped":
         (w,) = sc.human.windows
+        if not isinstance(w.path, TowardsObstacle):  # pragma: no cover - the env's scene
+            raise TypeError(f"the passivity scene's path is {type(w.path).__name__}")
         path = TowardsObstacleAndBack(
             stop_distance=w.path.stop_distance, approach=2.0, hold=1.5, back=2.5
         )
@@ -306,7 +309,11 @@ def scenario_for(name: str, time_scale: float = 1.0) -> Scenario:
 
 
 def filter_config(
-    name: str, dt: float, qd_max: Sequence[float], time_scale: float = 1.0, **overrides: Any
+    name: str,
+    dt: float,
+    qd_max: Sequence[float] | np.ndarray,
+    time_scale: float = 1.0,
+    **overrides: Any,
 ) -> FilterConfig:
     """The :class:`filters.FilterConfig` of experiment ``name`` (paper defaults + the spec's
     changes + ``overrides``), the CBF rates divided by ``time_scale``."""
@@ -358,7 +365,7 @@ def run_experiment(
     base_env = gym.make(
         "CollabUR10e-v0", scenario=sc, max_episode_steps=n_steps, **(env_kwargs or {})
     )
-    u = base_env.unwrapped
+    u = cast(CollabUR10eEnv, base_env.unwrapped)
     if not math.isclose(u.dt, DT):
         raise ValueError(f"the environment's dt = {u.dt} differs from {DT}")
     cfg = filter_config(name, u.dt, u.qd_max, time_scale, **overrides)

@@ -14,13 +14,13 @@ import json
 
 import numpy as np
 import pytest
+from helpers import run_command
 
 from agents import paper
 from envs.human import HandWaypoints, SimulatedHuman
 from envs.trajectories import LinearPass
 from filters import FilterConfig
 from filters.admittance import repulsive_force
-from scripts import paper_experiments
 
 TIME_SCALE = 0.5
 EPS, D_MIN, DT = 0.1, 0.25, 0.002
@@ -29,7 +29,9 @@ EPS, D_MIN, DT = 0.1, 0.25, 0.002
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    code = paper_experiments.main(["--out", str(out), "--time-scale", str(TIME_SCALE)])
+    code = run_command(
+        "scripts.paper_experiments", "--out", str(out), "--time-scale", str(TIME_SCALE)
+    ).returncode
     traces = {}
     for name in paper.EXPERIMENTS:
         with (out / f"{name}.csv").open() as f:
@@ -325,10 +327,10 @@ def test_a_check_on_a_quantity_the_run_lacks_fails():
 def test_bad_names_are_rejected():
     with pytest.raises(ValueError, match="unknown experiment 'nope'"):
         paper.spec("nope")
-    with pytest.raises(SystemExit):
-        paper_experiments.main(["--out", "/tmp/unused", "nope"])
-    with pytest.raises(SystemExit):
-        paper_experiments.main(["--out", "/tmp/unused", "--filter-config", "[1]"])
+    r = run_command("scripts.paper_experiments", "--out", "/tmp/unused", "nope")
+    assert r.returncode == 2 and "unknown experiment(s) ['nope']" in r.stderr
+    r = run_command("scripts.paper_experiments", "--out", "/tmp/unused", "--filter-config", "[1]")
+    assert r.returncode == 2
     with pytest.raises(ValueError, match="time_scale"):
         paper.run_experiment("guided", time_scale=0.0)
 
