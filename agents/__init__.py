@@ -4,7 +4,10 @@
   joint velocity in ``[-1, 1]^6`` out, with an SB3-compatible ``predict``;
 * ``ActionRepeat``: the policy's rate (50 Hz) outside the 500 Hz filter, safety info aggregated;
 * ``EnvConfig`` / ``make_env``: the one environment factory of training and evaluation;
-* ``SafetyLoggingCallback``, ``train``, ``load_model``, ``evaluate``: the SB3 path.
+* ``SafetyLoggingCallback``, ``train``, ``load_model``, ``evaluate``: the SB3 path
+  (``agents.algos``: the algorithms, and loading any SB3-family model);
+* ``SafetyGymnasiumStep``: Safety-Gymnasium's 6-tuple step; ``CollabUR10eSafe-v0``
+  (``agents.safe_rl``): the filtered environment at 50 Hz as one Gymnasium id.
 
 The SB3-dependent names (``SafetyLoggingCallback``, ``train``, ``load_model``) are imported lazily,
 so the policies work without the ``train`` extra installed.
@@ -30,18 +33,21 @@ from agents.policies import (
     list_policies,
     make_policy,
 )
+from agents.safe_rl import SAFE_ENV_ID, SafetyGymnasiumStep
 from agents.wrappers import ActionRepeat
 
 __all__ = [
     "ENV_ID",
     "RL_FILTER_CONFIG",
     "OBS_SLICES",
+    "SAFE_ENV_ID",
     "ActionRepeat",
     "ChaseObstaclePolicy",
     "EnvConfig",
     "GoalPPolicy",
     "Policy",
     "RandomPolicy",
+    "SafetyGymnasiumStep",
     "SafetyLoggingCallback",
     "UR10eKinematics",
     "ZeroPolicy",
@@ -66,8 +72,12 @@ def __getattr__(name: str):
         from agents.callbacks import SafetyLoggingCallback
 
         return SafetyLoggingCallback
-    if name in ("train", "load_model"):
+    if name == "load_model":
+        from agents.algos import load_model
+
+        return load_model
+    if name == "train":
         from agents import training
 
-        return getattr(training, name)
+        return training.train
     raise AttributeError(f"module 'agents' has no attribute {name!r}")

@@ -11,7 +11,6 @@
 
 from __future__ import annotations
 
-import json
 import platform
 import sys
 import time
@@ -19,27 +18,24 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
+from agents.algos import ALGOS, _algo_class, load_model
 from agents.callbacks import SafetyLoggingCallback
 from agents.env_factory import EnvConfig, git_state, make_env, save_run_config
 
 __all__ = ["ALGOS", "DEFAULT_HYPERPARAMS", "load_model", "train"]
-
-ALGOS = ("sac", "ppo")
 
 #: Defaults per algorithm (SB3's, except these); ``hyperparams`` overrides them key by key.
 DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
     # 128x128 rather than SB3's 256x256: about twice the steps per second on a small CPU
     "sac": {"learning_starts": 1000, "policy_kwargs": {"net_arch": [128, 128]}},
     "ppo": {"n_steps": 1024, "batch_size": 64, "policy_kwargs": {"net_arch": [64, 64]}},
+    # the other algorithms of agents.algos.ALGOS: the same choices as their family's
+    "td3": {"learning_starts": 1000, "policy_kwargs": {"net_arch": [128, 128]}},
+    "tqc": {"learning_starts": 1000, "policy_kwargs": {"net_arch": [128, 128]}},
+    "sbx_sac": {"learning_starts": 1000, "policy_kwargs": {"net_arch": [128, 128]}},
+    "sbx_tqc": {"learning_starts": 1000, "policy_kwargs": {"net_arch": [128, 128]}},
+    "sbx_ppo": {"n_steps": 1024, "batch_size": 64, "policy_kwargs": {"net_arch": [64, 64]}},
 }
-
-
-def _algo_class(algo: str):
-    from stable_baselines3 import PPO, SAC
-
-    if algo not in ALGOS:
-        raise ValueError(f"unknown algo {algo!r}; choose one of {ALGOS}")
-    return {"sac": SAC, "ppo": PPO}[algo]
 
 
 def train(
@@ -137,21 +133,4 @@ def train(
         }
     )
     save_run_config(out / "config.json", run_config)
-    return model, run_config
-
-
-def load_model(path: str | Path):
-    """Load a model saved by ``train`` and its run config: ``(model, run_config)``.
-
-    ``path`` is the model zip or the run directory.
-    """
-    path = Path(path)
-    zip_path = path / "model.zip" if path.is_dir() else path
-    cfg_path = zip_path.with_name("config.json")
-    if not zip_path.exists():
-        raise FileNotFoundError(f"no model at {zip_path}")
-    if not cfg_path.exists():
-        raise FileNotFoundError(f"no config.json next to {zip_path}")
-    run_config = json.loads(cfg_path.read_text())
-    model = _algo_class(run_config["algo"]).load(zip_path, device="cpu")
     return model, run_config

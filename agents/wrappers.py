@@ -33,6 +33,10 @@ anything else                     the last inner step's value (``is_success``, `
                                   ``ee_force``, ``qp_status``, ``termination_reason``, ...)
 ================================  ==========================================================
 
+``metadata["render_fps"]`` is the inner environment's divided by ``repeat`` (500 / 10 = 50): one
+frame per policy step, so a video recorded outside (``gymnasium.wrappers.RecordVideo``) plays at
+real time.
+
 Keys the inner environment does not report (an unfiltered env has no ``tank_energy``) are not
 added, except the counters, which are then 0. For a filter without ``intervened``,
 ``correction_norm`` or ``qp_fallback`` in its info, they are computed from ``q_dot_safe -
@@ -86,6 +90,10 @@ class ActionRepeat(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
         self.repeat = int(repeat)
         self.intervention_tol = float(intervention_tol)
+        # one frame per policy step: a video recorded outside plays at real time
+        fps = env.metadata.get("render_fps")
+        if fps:
+            self.metadata = {**env.metadata, "render_fps": float(fps) / self.repeat}
 
     def step(self, action):
         total_reward = 0.0

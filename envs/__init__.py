@@ -1,5 +1,10 @@
 """The UR10e collaboration environment (Gymnasium id ``CollabUR10e-v0``, registered on import).
 
+``CollabUR10eSafe-v0``, registered too, is the same environment behind the safety filter
+(``agents.RL_FILTER_CONFIG``) and ``agents.ActionRepeat(10)``: its entry point lives in
+``agents.safe_rl`` (this package imports nothing of ``filters`` or ``agents``), so making it needs
+those packages installed.
+
 ```python
 import gymnasium as gym
 import envs  # registers CollabUR10e-v0
@@ -37,6 +42,7 @@ from envs.trajectories import Circle, LinearPass, ObstacleTrajectory, Static, Wa
 
 __all__ = [
     "ENV_ID",
+    "SAFE_ENV_ID",
     "register_envs",
     "CollabUR10eEnv",
     "RobotState",
@@ -69,18 +75,21 @@ __all__ = [
 ]
 
 ENV_ID = "CollabUR10e-v0"
+SAFE_ENV_ID = "CollabUR10eSafe-v0"
 MAX_EPISODE_STEPS = 5000  # 10 s at dt = 0.002 s
 
 
 def register_envs() -> None:
-    """Register ``CollabUR10e-v0`` (idempotent: a second call does nothing)."""
-    if ENV_ID in gym.registry:
-        return
-    gym.register(
-        id=ENV_ID,
-        entry_point="envs.collab_ur10e:CollabUR10eEnv",
-        max_episode_steps=MAX_EPISODE_STEPS,
-    )
+    """Register ``CollabUR10e-v0`` and ``CollabUR10eSafe-v0`` (idempotent)."""
+    if ENV_ID not in gym.registry:
+        gym.register(
+            id=ENV_ID,
+            entry_point="envs.collab_ur10e:CollabUR10eEnv",
+            max_episode_steps=MAX_EPISODE_STEPS,
+        )
+    if SAFE_ENV_ID not in gym.registry:
+        # the time limit is the inner env's (5000 500 Hz steps = 500 policy steps at repeat 10)
+        gym.register(id=SAFE_ENV_ID, entry_point="agents.safe_rl:make_safe_env")
 
 
 register_envs()

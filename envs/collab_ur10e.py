@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import difflib
+import inspect
 import math
+import os
+import sys
 import time
 from dataclasses import dataclass, replace
 from os import path
@@ -77,6 +81,33 @@ _DATA_FLAGS = ("flg_energypos", "flg_energyvel", "flg_rnepost", "flg_subtreevel"
 # compiled, or None (numba missing: the numpy and mj_jac code runs, the last two uncompiled, the
 # same values); loaded by the first environment
 _KERNELS: tuple | None = None
+
+
+def check_keywords(owner: str, kwargs: dict, valid: list[str]) -> None:
+    """Raise ``TypeError`` for the first of ``kwargs`` not in ``valid``, naming the closest valid
+    keyword (a misspelled ``gym.make`` keyword otherwise surfaces as Python's bare message)."""
+    for k in kwargs:
+        if k not in valid:
+            close = difflib.get_close_matches(k, valid, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else f"; valid: {', '.join(valid)}"
+            raise TypeError(f"{owner} got an unexpected keyword argument {k!r}{hint}")
+
+
+def _load_kernels() -> tuple | None:
+    """``_kernels.kernels()``, saying so on stderr when numba's cache of them (``__pycache__``
+    beside ``envs/_kernels.py``) is missing or older than the source: the compile then takes a
+    few seconds, once after an install or an edit."""
+    src = _kernels.__file__
+    cache = path.join(path.dirname(src), "__pycache__")
+    fresh = path.isdir(cache) and any(
+        f.startswith("_kernels.")
+        and f.endswith(".nbi")
+        and path.getmtime(path.join(cache, f)) >= path.getmtime(src)
+        for f in os.listdir(cache)
+    )
+    if not fresh and "NUMBA_CACHE_DIR" not in os.environ:
+        print("envs: compiling the environment's kernels, once: ~2 s", file=sys.stderr, flush=True)
+    return _kernels.kernels()
 
 
 def _data_arrays(d: mujoco.MjData) -> dict[str, np.ndarray]:
@@ -260,6 +291,12 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 500}
 
+    def __new__(cls, *args, **kwargs):
+        # a misspelled keyword names the closest valid one (Python's own message does not)
+        valid = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+        check_keywords(cls.__name__, kwargs, valid)
+        return super().__new__(cls)
+
     def __init__(
         self,
         scenario: str | Scenario = "default",
@@ -439,7 +476,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._bind_views()
         global _KERNELS
         if _KERNELS is None:
-            _KERNELS = _kernels.kernels()
+            _KERNELS = _load_kernels()
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float64)
