@@ -589,6 +589,13 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             return self._renderer.render()
         # human: a passive viewer, synced at most at 60 Hz and kept at real time
         if self._viewer is None:
+            if sys.platform.startswith("linux") and not (
+                os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+            ):  # GLFW would abort the process
+                raise RuntimeError(
+                    "render_mode='human' needs a display (no DISPLAY or WAYLAND_DISPLAY is set); "
+                    "use render_mode='rgb_array', and check_env(env, skip_render_check=True)"
+                )
             from mujoco import viewer as mj_viewer
 
             self._viewer = mj_viewer.launch_passive(self.model, self.data)

@@ -2,6 +2,7 @@
 
     python -m scripts.demo [--scenario default] [--seed 5] [--seconds 10] [--policy goal_p]
                            [--no-compare] [--no-filter] [--render out.png]
+                           [--video DIR] [--gif out.gif]
 
 The nominal policy (default ``goal_p``: a Cartesian P-controller of the TCP towards the goal
 through a damped pseudo-inverse, ``agents.policies``) knows nothing of the obstacle, the operator
@@ -10,19 +11,29 @@ policy and the robot, then without it. The script prints a line per simulated se
 to the goal and to the obstacle, cost, F/T reading, tank energy, the filter's correction) and a
 comparison of the two runs. The default seed, 5, draws an episode of the default scene in which
 the policy alone cuts through the obstacle's safety zone on its way to the goal.
+
+``--video DIR`` records each run, at real time with a panel of the obstacle distance, the tank
+energy and the filter's interventions, as ``DIR/with_filter-episode-0.mp4`` and
+``DIR/without_filter-episode-0.mp4`` (needs moviepy: the ``video`` extra); ``--gif`` puts the runs
+side by side in a small GIF. Without a display, rendering picks ``MUJOCO_GL`` itself (egl, then
+osmesa). Bad input: one line on stderr, exit code 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import tempfile
 import time
+from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 
-import envs
-from agents.policies import list_policies, make_policy
-from filters import TankCBFSafetyFilter
+# nothing here imports mujoco: MUJOCO_GL is chosen in main() before it loads (scripts._gl)
+from scripts._gl import NO_GL_MESSAGE, select_gl
+from scripts._usage import Parser, UsageError, exit_on_usage_error
+
+RUN_NAMES = {True: "with_filter", False: "without_filter"}
 
 
 def run(
@@ -32,16 +43,30 @@ def run(
     render: str | None = None,
     use_filter: bool = True,
     policy: str = "goal_p",
+    video: str | None = None,
 ) -> dict:
-    """One episode; prints its course and returns the last ``info`` plus a ``summary`` dict."""
+    """One episode; prints its course and returns the last ``info`` plus a ``summary`` dict.
+
+    ``video``: a folder; the episode is recorded there as ``<with|without>_filter-episode-0.mp4``.
+    """
+    import gymnasium as gym
+
+    from agents.policies import make_policy
+    from filters import TankCBFSafetyFilter
+
     env = gym.make(
         "CollabUR10e-v0",
         scenario=scenario,
         max_episode_steps=int(round(seconds / 0.002)),
-        render_mode="rgb_array" if render else None,
+        render_mode="rgb_array" if render or video else None,
     )
     if use_filter:
         env = TankCBFSafetyFilter(env)
+    if video:
+        from agents.video import record_video
+
+        title = "with the filter" if use_filter else "without a filter"
+        env = record_video(env, video, name_prefix=RUN_NAMES[use_filter], title=title)
     pol = make_policy(policy, env=env, seed=seed)
     obs, info = env.reset(seed=seed)
     u = env.unwrapped
@@ -123,21 +148,76 @@ def run(
     return info
 
 
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--scenario", default="default", choices=sorted(envs.SCENARIOS))
+def build_parser() -> Parser:
+    ap = Parser(
+        prog="python -m scripts.demo",
+        description=__doc__,
+        formatter_class=argparse.RawTextHelpFormatter,
+    )
+    ap.add_argument("--scenario", default="default", help="a name of envs.SCENARIOS")
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--policy", default="goal_p", choices=list_policies())
+    ap.add_argument("--policy", default="goal_p", help="a scripted policy (agents.list_policies())")
     ap.add_argument("--no-filter", action="store_true", help="only the run without the filter")
     ap.add_argument("--no-compare", action="store_true", help="only the run with the filter")
     ap.add_argument("--render", default=None, help="write the last frame to this PNG")
-    args = ap.parse_args(argv)
+    ap.add_argument("--video", default=None, metavar="DIR", help="record each run into DIR")
+    ap.add_argument(
+        "--gif", default=None, metavar="PATH", help="the runs side by side as a small GIF"
+    )
+    return ap
+
+
+def _check_args(args) -> None:
+    """Every check that needs no simulation, before anything runs or is written."""
+    if not 0 < args.seconds <= 3600:
+        raise UsageError(f"--seconds must be in (0, 3600], got {args.seconds}")
+    for opt, path in (("--render", args.render), ("--gif", args.gif)):
+        if path is not None and not Path(path).resolve().parent.is_dir():
+            raise UsageError(f"{opt}: the directory of {path!r} does not exist")
+    if args.video is not None and Path(args.video).exists() and not Path(args.video).is_dir():
+        raise UsageError(f"--video: {args.video!r} exists and is not a directory")
+    if args.video or args.gif:
+        import importlib.util
+
+        if importlib.util.find_spec("moviepy") is None:
+            raise UsageError('--video and --gif need moviepy: pip install -e ".[video]"')
+    if args.render or args.video or args.gif:
+        if select_gl() is None:
+            raise UsageError(NO_GL_MESSAGE)
+    import envs
+    from agents.policies import list_policies
+
+    if args.scenario not in envs.SCENARIOS:
+        raise UsageError(
+            f"unknown scenario {args.scenario!r}; choose from {sorted(envs.SCENARIOS)}"
+        )
+    if args.policy not in list_policies():
+        raise UsageError(f"unknown policy {args.policy!r}; choose from {list_policies()}")
+
+
+@exit_on_usage_error("python -m scripts.demo")
+def main(argv=None) -> list[dict]:
+    args = build_parser().parse_args(argv)
+    _check_args(args)
     modes = [False] if args.no_filter else [True] if args.no_compare else [True, False]
-    rows = [
-        run(args.scenario, args.seed, args.seconds, args.render, m, args.policy)["summary"]
-        for m in modes
-    ]
+    with tempfile.TemporaryDirectory() as tmp:
+        video = args.video or (tmp if args.gif else None)
+        rows = [
+            run(args.scenario, args.seed, args.seconds, args.render, m, args.policy, video)[
+                "summary"
+            ]
+            for m in modes
+        ]
+        if video:
+            files = [os.path.join(video, f"{RUN_NAMES[m]}-episode-0.mp4") for m in modes]
+            if args.video:
+                print("videos: " + ", ".join(files))
+            if args.gif:
+                from agents.video import video_gif
+
+                gif = video_gif(files, args.gif)
+                print(f"GIF: {gif} ({gif.stat().st_size / 1e6:.2f} MB)")
     if len(rows) > 1:
         print(
             f"\n{'':16s}{'end':>14s}{'cost steps':>12s}{'min dist [m]':>14s}"
@@ -150,6 +230,7 @@ def main(argv=None) -> None:
                 f"{s['min_tank'] if s['filter'] else float('nan'):14.3f}"
                 f"{s['steps_per_s']:10.0f}"
             )
+    return rows
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+from render_utils import requires_gl
 
 import envs
 from envs.scenarios import Q_START, Scenario
@@ -408,6 +409,7 @@ def test_sb3_check_env_without_warnings():
         sb3_checker.check_env(gym.make("CollabUR10e-v0"), warn=True)
 
 
+@requires_gl
 def test_render_rgb_array_offscreen_and_close():
     env = gym.make("CollabUR10e-v0", render_mode="rgb_array", width=160, height=120)
     env.reset(seed=0)
