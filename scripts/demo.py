@@ -148,6 +148,15 @@ def run(
     return info
 
 
+def _gif_crop(frame: np.ndarray, scene_height: int = 480) -> np.ndarray:
+    """The middle of the default camera's 640 x 480 view (the arm, the goal and the obstacle of
+    the demo's scenes) above the left of the panel (its text), for a GIF that stays small."""
+    w = frame.shape[1]
+    x0, x1 = int(0.16 * w), int(0.845 * w)
+    scene = frame[int(0.1 * scene_height) : int(0.9 * scene_height), x0:x1]
+    return np.concatenate([scene, frame[scene_height:, : x1 - x0]], axis=0)
+
+
 def build_parser() -> Parser:
     ap = Parser(
         prog="python -m scripts.demo",
@@ -216,7 +225,7 @@ def main(argv=None) -> list[dict]:
             if args.gif:
                 from agents.video import video_gif
 
-                gif = video_gif(files, args.gif)
+                gif = video_gif(files, args.gif, frame_filter=_gif_crop)
                 print(f"GIF: {gif} ({gif.stat().st_size / 1e6:.2f} MB)")
     if len(rows) > 1:
         print(
