@@ -117,11 +117,12 @@ def test_select_gl_keeps_the_users_choice_and_a_display(monkeypatch):
 
 
 def test_select_gl_headless(monkeypatch):
+    import mujoco  # noqa: F401 - loaded, as in any process that has made an environment
+
     monkeypatch.delenv("MUJOCO_GL")
     monkeypatch.setattr(_gl, "headless", lambda: True)
     assert _gl.select_gl() is None  # mujoco is loaded in this process: too late to choose
-    modules = {k: v for k, v in sys.modules.items() if k != "mujoco"}
-    monkeypatch.setattr(sys, "modules", modules)
+    monkeypatch.delitem(sys.modules, "mujoco")  # as in a fresh process (restored afterwards)
     tried = []
     monkeypatch.setattr(_gl, "backend_works", lambda b: tried.append(b) or b == "osmesa")
     assert _gl.select_gl() == "osmesa" and os.environ["MUJOCO_GL"] == "osmesa"
