@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import difflib
+import inspect
 import math
+import os
+import sys
 import time
 from dataclasses import dataclass, replace
 from os import path
@@ -13,6 +17,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces, utils
 
+from envs import _kernels
 from envs._kernels import Kernels, kernels
 from envs.kinematics import JOINT_NAMES, QD_MAX
 from envs.scenarios import Scenario, make_scenario
@@ -73,6 +78,33 @@ _NOT_PICKLED = frozenset(
     {"model", "data", "_k", "_renderer", "_viewer", "_ezpickle_args", "_ezpickle_kwargs"}
 )
 _DATA_FLAGS = ("flg_energypos", "flg_energyvel", "flg_rnepost", "flg_subtreevel")
+
+
+def check_keywords(owner: str, kwargs: dict, valid: list[str]) -> None:
+    """Raise ``TypeError`` for the first of ``kwargs`` not in ``valid``, naming the closest valid
+    keyword (a misspelled ``gym.make`` keyword otherwise surfaces as Python's bare message)."""
+    for k in kwargs:
+        if k not in valid:
+            close = difflib.get_close_matches(k, valid, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else f"; valid: {', '.join(valid)}"
+            raise TypeError(f"{owner} got an unexpected keyword argument {k!r}{hint}")
+
+
+def _load_kernels() -> Kernels:
+    """``envs._kernels.kernels()``, saying so on stderr when numba's cache of them (``__pycache__``
+    beside ``envs/_kernels.py``) is missing or older than the source: the compile then takes a
+    few seconds, once after an install or an edit."""
+    src = _kernels.__file__
+    cache = path.join(path.dirname(src), "__pycache__")
+    fresh = path.isdir(cache) and any(
+        f.startswith("_kernels.")
+        and f.endswith(".nbi")
+        and path.getmtime(path.join(cache, f)) >= path.getmtime(src)
+        for f in os.listdir(cache)
+    )
+    if not fresh and "NUMBA_CACHE_DIR" not in os.environ:
+        print("envs: compiling the environment's kernels, once: ~2 s", file=sys.stderr, flush=True)
+    return kernels()
 
 
 def _data_arrays(d: mujoco.MjData) -> dict[str, np.ndarray]:
@@ -286,6 +318,12 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 500}
 
+    def __new__(cls, *args, **kwargs):
+        # a misspelled keyword names the closest valid one (Python's own message does not)
+        valid = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+        check_keywords(cls.__name__, kwargs, valid)
+        return super().__new__(cls)
+
     def __init__(
         self,
         scenario: str | Scenario = "default",
@@ -353,7 +391,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._load_model(xml_file)
         self._init_points()
         self._init_buffers()
-        self._k: Kernels = kernels()
+        self._k: Kernels = _load_kernels()
         self._bind_views()
         self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float64)
@@ -565,6 +603,13 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             return self._renderer.render()
         # human: a passive viewer, synced at most at 60 Hz and kept at real time
         if self._viewer is None:
+            if sys.platform.startswith("linux") and not (
+                os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+            ):  # GLFW would abort the process
+                raise RuntimeError(
+                    "render_mode='human' needs a display (no DISPLAY or WAYLAND_DISPLAY is set); "
+                    "use render_mode='rgb_array', and check_env(env, skip_render_check=True)"
+                )
             from mujoco import viewer as mj_viewer
 
             self._viewer = mj_viewer.launch_passive(self.model, self.data)
