@@ -18,7 +18,7 @@ import numpy as np
 from gymnasium import spaces, utils
 
 from envs import _kernels
-from envs._kernels import Kernels, kernels
+from envs._kernels import Kernels
 from envs.kinematics import JOINT_NAMES, QD_MAX
 from envs.scenarios import Scenario, make_scenario
 
@@ -104,7 +104,7 @@ def _load_kernels() -> Kernels:
     )
     if not fresh and "NUMBA_CACHE_DIR" not in os.environ:
         print("envs: compiling the environment's kernels, once: ~2 s", file=sys.stderr, flush=True)
-    return kernels()
+    return _kernels.kernels()
 
 
 def _data_arrays(d: mujoco.MjData) -> dict[str, np.ndarray]:
