@@ -19,10 +19,13 @@ simulates, nothing of its own.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 import numpy as np
+
+if TYPE_CHECKING:
+    from envs.collab_ur10e import CollabUR10eEnv
 
 __all__ = ["CartesianVelocityAction", "damped_pinv_velocity"]
 
@@ -67,7 +70,8 @@ class CartesianVelocityAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs
         gym.ActionWrapper.__init__(self, env)
         self.max_speed = float(max_speed)
         self.damping = float(damping)
-        self.qd_max = np.asarray(env.unwrapped.qd_max, dtype=np.float64)  # (6,) [rad/s]
+        base = cast("CollabUR10eEnv", env.unwrapped)  # or any env with qd_max and robot_state()
+        self.qd_max = np.asarray(base.qd_max, dtype=np.float64)  # (6,) [rad/s]
         self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
 
     def action(self, action: Any) -> np.ndarray:
@@ -77,7 +81,7 @@ class CartesianVelocityAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite, got {a!r}")
         v = np.clip(a, -1.0, 1.0) * self.max_speed  # (3,) [m/s]
-        Jp = self.env.unwrapped.robot_state().J[:3]  # (3, 6) [m/rad]
+        Jp = cast("CollabUR10eEnv", self.env.unwrapped).robot_state().J[:3]  # (3, 6) [m/rad]
         a_q = damped_pinv_velocity(Jp, v, self.damping) / self.qd_max
         peak = float(np.max(np.abs(a_q)))
         if peak > 1.0:

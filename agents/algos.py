@@ -38,7 +38,10 @@ import importlib
 import json
 import pickle
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
 
 __all__ = [
     "ALGOS",
@@ -79,7 +82,7 @@ def _unknown(algo: Any) -> ValueError:
     return ValueError(f"unknown algo {algo!r}; choose one of {sorted(ALGOS)}")
 
 
-def algo_class(algo: str) -> type:
+def algo_class(algo: str) -> type[BaseAlgorithm]:
     """The class of ``algo`` (a key of :data:`ALGOS`); ``ImportError`` names the extra to install
     when its package is missing."""
     if algo not in ALGOS:
@@ -245,7 +248,9 @@ def load_model(path: str | Path, algo: str | None = None) -> tuple[Any, dict[str
     if name is None:
         raise ValueError(f"{zip_path} does not say its algorithm: pass algo (one of {list(ALGOS)})")
     run_config["algo"] = name
-    model = algo_class(name).load(zip_path, device="cpu", custom_objects=custom_objects)
+    model: BaseAlgorithm | NormalizedModel = algo_class(name).load(
+        zip_path, device="cpu", custom_objects=custom_objects
+    )
     if stats.is_file():
         model = NormalizedModel(model, _load_vec_normalize(stats))
         run_config["vecnormalize"] = str(stats)

@@ -40,10 +40,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 import numpy as np
+
+if TYPE_CHECKING:
+    from envs.collab_ur10e import CollabUR10eEnv
 
 __all__ = [
     "CAUSES",
@@ -167,7 +170,7 @@ class ViolationCause(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _classify(self, info: dict[str, Any]) -> str | None:
         if not float(info.get("cost", 0.0)) > 0.0:
             return None
-        base = self.env.unwrapped
+        base = cast("CollabUR10eEnv", self.env.unwrapped)
         d_min = float(getattr(base, "safety_distance", 0.0))
         floor = None
         cfg = self._filter_config

@@ -49,7 +49,7 @@ cost critic's estimate ``Q_c(s, pi(s))``, batch mean) and ``train/cost_critic_lo
 from __future__ import annotations
 
 from collections import deque
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import torch as th
@@ -101,7 +101,7 @@ class CostReplayBuffer(ReplayBuffer):
         self.costs[self.pos] = cost  # before super().add moves pos on
         super().add(obs, next_obs, action, reward, done, infos)
 
-    def _get_samples(
+    def _get_samples(  # type: ignore[override]  # SB3 types samples as its own NamedTuple
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
     ) -> CostReplayBufferSamples:
         # the env of each sample, from numpy's global generator, which SB3 seeds (as its own buffer)
@@ -183,14 +183,9 @@ class SACLagrangian(SAC):
         self.lambda_max = None if lambda_max is None else float(lambda_max)
         self.cost_window = int(cost_window)
         self.cost_gamma = cost_gamma
-        super().__init__(
-            policy,
-            env,
-            *args,
-            replay_buffer_class=replay_buffer_class,
-            _init_setup_model=False,
-            **kwargs,
-        )
+        # by name through kwargs; SAC itself raises if args reach them too (a 10th positional)
+        kwargs.update(replay_buffer_class=replay_buffer_class, _init_setup_model=False)
+        super().__init__(policy, env, *args, **kwargs)
         if _init_setup_model:
             self._setup_model()
 
@@ -210,7 +205,8 @@ class SACLagrangian(SAC):
         self.cost_critic_target = ContinuousCritic(**target_kwargs).to(self.device)
         self.cost_critic_target.load_state_dict(self.cost_critic.state_dict())
         self.cost_critic_target.set_training_mode(False)
-        self.cost_critic.optimizer = p.optimizer_class(
+        # SB3 types optimizer_class as type[Optimizer], whose base __init__ takes no lr
+        self.cost_critic.optimizer = p.optimizer_class(  # type: ignore[call-arg]
             self.cost_critic.parameters(), lr=self.lr_schedule(1), **p.optimizer_kwargs
         )
         self.lagrangian_multiplier = th.tensor(
@@ -277,8 +273,14 @@ class SACLagrangian(SAC):
         logs: dict[str, list[float]] = {
             k: [] for k in ("ent_coef", "ent_coef_loss", "actor", "critic", "cost_critic", "qc")
         }
+        buffer = self.replay_buffer
+        if not isinstance(buffer, CostReplayBuffer):
+            raise RuntimeError(f"SACLagrangian needs a CostReplayBuffer, has {buffer!r}")
         for gradient_step in range(gradient_steps):
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            # our _get_samples returns CostReplayBufferSamples (SB3's sample() types its own)
+            data = cast(
+                CostReplayBufferSamples, buffer.sample(batch_size, env=self._vec_normalize_env)
+            )
             if self.use_sde:
                 self.actor.reset_noise()
             actions_pi, log_prob = self.actor.action_log_prob(data.observations)
@@ -296,6 +298,8 @@ class SACLagrangian(SAC):
 
             q = self.critic(data.observations, data.actions)
             critic_loss = 0.5 * sum(F.mse_loss(qi, target_q) for qi in q)
+            if not isinstance(critic_loss, th.Tensor):  # sum() of no critics is 0
+                raise RuntimeError("SACLagrangian needs at least one reward critic")
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()
@@ -346,6 +350,8 @@ class SACLagrangian(SAC):
         if self.ent_coef_optimizer is None or self.log_ent_coef is None:
             ent_coef = self.ent_coef_tensor
         else:
+            if not isinstance(self.target_entropy, float):  # SAC._setup_model made it a float
+                raise RuntimeError(f"target_entropy is not set up: {self.target_entropy!r}")
             ent_coef = th.exp(self.log_ent_coef.detach())
             loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
             self.ent_coef_optimizer.zero_grad()

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import copy
 import inspect
-from typing import Any
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 
@@ -110,6 +110,8 @@ class SafetyGymnasiumStep(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.utils.RecordConstructorArgs.__init__(self)
         gym.Wrapper.__init__(self, env)
 
-    def step(self, action):  # type: ignore[override]
+    def step(  # type: ignore[override]  # Safety-Gymnasium's 6-tuple, on purpose
+        self, action: Any
+    ) -> tuple[Any, SupportsFloat, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         return obs, reward, float(info.get("cost", 0.0)), terminated, truncated, info

@@ -220,7 +220,7 @@ def video_gif(
             if frame_filter is not None:
                 f = frame_filter(f)
             im = Image.fromarray(f)
-            im = im.resize((width, round(im.height * width / im.width)), Image.LANCZOS)
+            im = im.resize((width, round(im.height * width / im.width)), Image.Resampling.LANCZOS)
             tiles.append(np.asarray(im))
         out.append(Image.fromarray(np.concatenate(tiles, axis=1)))
     gif = Path(gif)
@@ -232,8 +232,10 @@ def video_gif(
     palette = Image.fromarray(np.concatenate(sample, axis=0)).quantize(
         colors=128, method=Image.Quantize.MEDIANCUT
     )
-    frames = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in out]
-    frames[0].save(gif, save_all=True, append_images=frames[1:], duration=round(1000 / fps), loop=0)
+    gif_frames = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in out]
+    gif_frames[0].save(
+        gif, save_all=True, append_images=gif_frames[1:], duration=round(1000 / fps), loop=0
+    )
     return gif
 
 

@@ -140,8 +140,8 @@ class ActionRepeat(gym.Wrapper, gym.utils.RecordConstructorArgs):
         out["n_cost_steps"] = int(np.sum(np.asarray(costs) > 0.0))
         if "violation_cause" in keys:
             causes = [i.get("violation_cause") for i in infos]
-            for c in CAUSES:
-                out[f"n_cost_steps_{c}"] = causes.count(c)
+            for cause in CAUSES:
+                out[f"n_cost_steps_{cause}"] = causes.count(cause)
         corrections, intervened, failed = [], [], []
         for i in infos:
             if "correction_norm" in i:  # the filter's own figure (vs q_dot_nominal)
