@@ -148,7 +148,12 @@ def _paper_passivity_moving(rng, clearance) -> Scenario:
         "paper_passivity_moving",
         Q_START.copy(),
         PAPER_GOAL.copy(),
-        LinearPass(start=[0.87, -0.65, 0.29], end=[0.72, -0.28, 0.36], t_start=1.0, t_end=9.0),
+        LinearPass(
+            start=np.array([0.87, -0.65, 0.29]),
+            end=np.array([0.72, -0.28, 0.36]),
+            t_start=1.0,
+            t_end=9.0,
+        ),
         human=SimulatedHuman(windows=(window,)),
         terminate_on_success=False,
     )
