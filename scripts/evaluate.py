@@ -163,11 +163,11 @@ def _source(args):
         if args.policy not in list_policies():
             raise UsageError(f"unknown policy {args.policy!r}; choose from {list_policies()}")
         policy, env, name, source = None, None, args.policy, {"policy": args.policy}
-    base = dict(env or {})
-    if args.env_config is not None:
-        base.update(_env_config_arg(args.env_config))
     try:
-        config = EnvConfig.from_dict(base) if base else EnvConfig()
+        # a model's environment with the registered 10 s episodes, whatever horizon it trained on
+        config = EnvConfig.from_dict(dict(env)).for_evaluation() if env else EnvConfig()
+        if args.env_config is not None:
+            config = EnvConfig.from_dict({**config.to_dict(), **_env_config_arg(args.env_config)})
     except (ValueError, TypeError) as exc:
         raise UsageError(f"--env-config: {exc}") from None
     if args.model:
