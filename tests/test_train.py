@@ -74,11 +74,13 @@ def test_tiny_training_under_the_filter(algo, tmp_path):
     np.testing.assert_array_equal(a1, model2.predict(obs, deterministic=True)[0])
     env.close()
 
-    # evaluate the saved model with and without the filter
+    # evaluate the saved model with and without the filter (evaluation runs the registered 10 s
+    # episodes, not the training horizon: --max-steps keeps this one short)
     eval_dir = tmp_path / f"eval_{algo}"
     check_command(
         "scripts.evaluate",
         *("--model", str(out), "--filter", "both", "--episodes", "2", "--out", str(eval_dir)),
+        *("--max-steps", "10"),
     )
     report = json.loads((eval_dir / "summary.json").read_text())
     assert set(report["runs"]) == {"filter_on", "filter_off"}
