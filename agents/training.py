@@ -7,6 +7,11 @@
     out/training_safety.json    the safety totals of every step collected in training
     out/tb/                     TensorBoard logs (SB3's rollout/train figures and ``safety/*``)
     out/monitor/                SB3 Monitor CSVs (episode return, length)
+    out/vecnormalize.pkl        the VecNormalize statistics (``normalize=True``)
+    out/checkpoints/            checkpoints (``checkpoint_freq``; ``agents.checkpoints``)
+    out/evaluations.json        the periodic evaluations' figures (``eval_freq``; and SB3's .npz)
+
+``train(..., resume=True)`` continues a run from its last checkpoint.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from typing import Any
 from agents.callbacks import SafetyLoggingCallback
 from agents.env_factory import EnvConfig, git_state, make_env, save_run_config
 
-__all__ = ["ALGOS", "DEFAULT_HYPERPARAMS", "load_model", "train"]
+__all__ = ["ALGOS", "DEFAULT_HYPERPARAMS", "TrainConfigError", "load_model", "train"]
 
 ALGOS = ("sac", "ppo")
 
@@ -42,6 +47,15 @@ def _algo_class(algo: str):
     return {"sac": SAC, "ppo": PPO}[algo]
 
 
+class TrainConfigError(ValueError):
+    """A bad argument of ``train`` (algorithm, timesteps, environment, hyperparameters, resume
+    state), found before anything is written."""
+
+
+#: The run's settings that a resumed run must share with the run it continues.
+_RESUME_KEYS = ("algo", "timesteps", "seed", "n_envs", "env", "hyperparams", "normalize")
+
+
 def train(
     algo: str,
     timesteps: int,
@@ -55,6 +69,15 @@ def train(
     torch_threads: int = 1,
     verbose: int = 0,
     command: str | None = None,
+    *,
+    normalize: bool | dict[str, Any] = False,
+    checkpoint_freq: int = 0,
+    keep_checkpoints: int = 2,
+    eval_freq: int = 0,
+    eval_episodes: int = 5,
+    eval_seed: int = 1000,
+    callbacks: list | None = None,
+    resume: bool = False,
 ):
     """Train and save; return ``(model, run_config)``.
 
@@ -67,22 +90,59 @@ def train(
         n_envs: parallel envs; ``SubprocVecEnv`` when > 1.
         hyperparams: SB3 constructor arguments over ``DEFAULT_HYPERPARAMS[algo]``.
         torch_threads: ``torch.set_num_threads`` (1 is usually fastest for small MLPs).
+        normalize: wrap the envs in SB3's ``VecNormalize`` (True, or a dict of its keywords, e.g.
+            ``{"norm_reward": False}``); its statistics are saved as ``out/vecnormalize.pkl``.
+        checkpoint_freq: policy steps between checkpoints (0: none), see ``agents.checkpoints``;
+            the newest ``keep_checkpoints`` are kept (0: all).
+        eval_freq: policy steps between evaluations on a separate env (0: none), of
+            ``eval_episodes`` episodes from ``eval_seed``; ``out/evaluations.json`` and
+            TensorBoard's ``eval/*`` get the safety figures.
+        callbacks: more SB3 callbacks.
+        resume: continue the run in ``out`` (same settings as its ``config.json``, or
+            ``TrainConfigError``) from its newest complete checkpoint to ``timesteps``; a run
+            that had finished is loaded and returned; one with no checkpoint starts again.
+
+    Raises:
+        TrainConfigError: a bad argument, before anything is written.
     """
     import stable_baselines3
     import torch
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
-    cls = _algo_class(algo)
-    if not isinstance(timesteps, int) or timesteps < 1:
-        raise ValueError(f"timesteps must be a positive integer, got {timesteps!r}")
-    if not isinstance(n_envs, int) or n_envs < 1:
-        raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
-    env_config = env_config if env_config is not None else EnvConfig()
-    params = {**DEFAULT_HYPERPARAMS[algo], **(hyperparams or {})}
+    from agents.checkpoints import (
+        SafetyCheckpointCallback,
+        SafetyEvalCallback,
+        last_checkpoint,
+        restore_evaluations,
+        restore_safety,
+    )
+
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(torch_threads)
+    try:
+        cls = _algo_class(algo)
+        env_config = env_config if env_config is not None else EnvConfig()
+        params = {**DEFAULT_HYPERPARAMS[algo], **(hyperparams or {})}
+        sb3_params = _sb3_values(params)
+        normalize = _sb3_values({"normalize": normalize})["normalize"]
+        normalize_kwargs = _check_arguments(
+            cls,
+            sb3_params,
+            env_config,
+            out,
+            {
+                "timesteps": (timesteps, 1),
+                "n_envs": (n_envs, 1),
+                "checkpoint_freq": (checkpoint_freq, 0),
+                "keep_checkpoints": (keep_checkpoints, 0),
+                "eval_freq": (eval_freq, 0),
+                "eval_episodes": (eval_episodes, 1),
+            },
+            normalize,
+        )
+    except (ValueError, TypeError, KeyError, AssertionError) as exc:  # SB3 asserts some values
+        raise TrainConfigError(str(exc)) from exc
 
     run_config: dict[str, Any] = {
         "algo": algo,
@@ -91,6 +151,11 @@ def train(
         "n_envs": n_envs,
         "env": env_config.to_dict(),
         "hyperparams": params,
+        "normalize": normalize_kwargs,
+        "checkpoint_freq": checkpoint_freq,
+        "eval_freq": eval_freq,
+        "eval_episodes": eval_episodes,
+        "eval_seed": eval_seed,
         "command": command,
         "git": git_state(),
         "versions": {
@@ -99,7 +164,18 @@ def train(
             "torch": torch.__version__,
             "platform": platform.platform(),
         },
+        "resumed_from": [],
     }
+    ckpt = None
+    if resume:
+        prior = _resume_state(out, run_config)
+        if prior.get("timesteps_done", 0) >= timesteps and (out / "model.zip").exists():
+            return _algo_class(algo).load(out / "model.zip", device="cpu"), prior
+        ckpt = last_checkpoint(out)
+        if ckpt is not None:
+            run_config["resumed_from"] = [*prior.get("resumed_from", []), ckpt[0]]
+    torch.set_num_threads(torch_threads)
+    out.mkdir(parents=True, exist_ok=True)
     save_run_config(out / "config.json", run_config)
 
     vec_env = make_vec_env(
@@ -107,27 +183,97 @@ def train(
         n_envs=n_envs,
         seed=seed,
         monitor_dir=str(out / "monitor"),
+        monitor_kwargs={"override_existing": ckpt is None},
         vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv,
     )
-    model = cls(
-        "MlpPolicy",
-        vec_env,
-        seed=seed,
-        verbose=verbose,
-        device="cpu",
-        tensorboard_log=str(out / "tb") if tensorboard else None,
-        **params,
-    )
+    tb_log = str(out / "tb") if tensorboard else None
+    wall_offset = 0.0
+    if ckpt is None:
+        if normalize_kwargs is not None:
+            vec_env = VecNormalize(vec_env, **normalize_kwargs)
+        model = cls(
+            "MlpPolicy",
+            vec_env,
+            seed=seed,
+            verbose=verbose,
+            device="cpu",
+            tensorboard_log=tb_log,
+            **sb3_params,
+        )
+    else:
+        t_done, files, marker = ckpt
+        _continue_monitor_clock(vec_env, out / "monitor")
+        if marker.get("vecnormalize"):
+            vec_env = VecNormalize.load(str(files["vecnormalize"]), vec_env)
+        model = cls.load(
+            files["model"], env=vec_env, device="cpu", tensorboard_log=tb_log, verbose=verbose
+        )
+        if marker.get("replay_buffer"):
+            model.load_replay_buffer(files["replay_buffer"])
+        # new episodes and exploration noise, reproducible from the checkpoint
+        model.set_random_seed(seed + t_done)
+        vec_env.seed(seed + t_done)
+        wall_offset = float(marker["wall_time_s"])
+
     safety = SafetyLoggingCallback(save_path=out / "training_safety.json")
+    if ckpt is not None:
+        restore_safety(safety, ckpt[2]["training_safety"])
     t0 = time.perf_counter()
+
+    def wall_time() -> float:
+        return wall_offset + time.perf_counter() - t0
+
+    cbs: list = [safety]
+    eval_env = None
+    if checkpoint_freq:
+        cbs.append(
+            SafetyCheckpointCallback(
+                max(checkpoint_freq // n_envs, 1),
+                out / "checkpoints",
+                safety,
+                wall_time,
+                keep=keep_checkpoints,
+                verbose=verbose,
+            )
+        )
+    if eval_freq:
+        eval_env = make_vec_env(
+            partial(make_env, env_config, None, False), n_envs=1, seed=eval_seed
+        )
+        if normalize_kwargs is not None:
+            eval_env = VecNormalize(
+                eval_env, training=False, **{**normalize_kwargs, "norm_reward": False}
+            )
+        evaluator = SafetyEvalCallback(
+            eval_env,
+            eval_seed,
+            out / "evaluations.json",
+            n_eval_episodes=eval_episodes,
+            eval_freq=max(eval_freq // n_envs, 1),
+            log_path=str(out),
+            deterministic=True,
+            verbose=verbose,
+        )
+        if ckpt is not None:
+            restore_evaluations(evaluator, out, ckpt[0])
+        cbs.append(evaluator)
+    cbs.extend(callbacks or [])
     try:
         model.learn(
-            total_timesteps=timesteps, callback=safety, progress_bar=progress_bar, tb_log_name=algo
+            total_timesteps=timesteps - (ckpt[0] if ckpt is not None else 0),
+            callback=CallbackList(cbs),
+            progress_bar=progress_bar,
+            tb_log_name=algo,
+            reset_num_timesteps=ckpt is None,
         )
+        wall = wall_time()
+        model.save(out / "model.zip")
+        if normalize_kwargs is not None:
+            model.get_vec_normalize_env().save(str(out / "vecnormalize.pkl"))
     finally:
-        wall = time.perf_counter() - t0
         vec_env.close()
-    model.save(out / "model.zip")
+        if eval_env is not None:
+            eval_env.close()
     run_config.update(
         {
             "wall_time_s": round(wall, 1),
@@ -138,6 +284,108 @@ def train(
     )
     save_run_config(out / "config.json", run_config)
     return model, run_config
+
+
+class _Linear:
+    """rl-zoo3's ``lin_<x>`` schedule: ``x`` times the remaining progress (1 -> 0)."""
+
+    def __init__(self, start: float) -> None:
+        self.start = float(start)
+
+    def __call__(self, progress_remaining: float) -> float:
+        return progress_remaining * self.start
+
+
+def _sb3_values(params: dict[str, Any]) -> dict[str, Any]:
+    """rl-zoo3's string forms as SB3 takes them: ``"lin_3e-4"`` (a linear schedule of the learning
+    rate or PPO's clip range) and ``"dict(...)"`` (``policy_kwargs``, ``normalize``; ``nn`` is
+    ``torch.nn``). The run's config.json keeps the strings."""
+    import torch
+
+    out = dict(params)
+    for key in ("learning_rate", "clip_range"):
+        value = out.get(key)
+        if isinstance(value, str) and value.startswith("lin_"):
+            out[key] = _Linear(float(value[4:]))
+    for key in ("policy_kwargs", "normalize"):
+        value = out.get(key)
+        if isinstance(value, str):
+            try:
+                out[key] = eval(value, {"__builtins__": {}}, {"dict": dict, "nn": torch.nn})
+            except Exception as exc:
+                raise ValueError(f"{key}: cannot read {value!r} ({exc})") from exc
+    return out
+
+
+def _check_arguments(
+    cls, params: dict, env_config: EnvConfig, out: Path, integers: dict, normalize
+) -> dict[str, Any] | None:
+    """Check ``train``'s arguments by building one env and the model on it (nothing written);
+    ``integers``: name -> (value, lowest allowed). Return the VecNormalize keywords (None: no
+    VecNormalize)."""
+    import inspect
+
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    for name, (value, low) in integers.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            kind = "a positive integer" if low else "an integer >= 0"
+            raise ValueError(f"{name} must be {kind}, got {value!r}")
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out {str(out)!r} exists and is not a directory")
+    accepted = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", "env"}
+    unknown = sorted(set(params) - accepted)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} hyperparameters {unknown}")
+    if normalize is False or normalize is None:
+        normalize_kwargs = None
+    elif normalize is True:
+        normalize_kwargs = {}
+    elif isinstance(normalize, dict):
+        normalize_kwargs = dict(normalize)
+    else:
+        raise ValueError(
+            f"normalize must be a bool or a dict of VecNormalize keywords: {normalize!r}"
+        )
+    probe = DummyVecEnv([partial(make_env, env_config, None, True)])
+    try:
+        env = VecNormalize(probe, **normalize_kwargs) if normalize_kwargs is not None else probe
+        cls("MlpPolicy", env, device="cpu", **{**params, **_SMALL_BUFFER.get(cls.__name__, {})})
+    finally:
+        probe.close()
+    return normalize_kwargs
+
+
+#: the probe model of ``_check_arguments`` needs no real replay buffer
+_SMALL_BUFFER = {"SAC": {"buffer_size": 1}, "TD3": {"buffer_size": 1}, "TQC": {"buffer_size": 1}}
+
+
+def _resume_state(out: Path, run_config: dict[str, Any]) -> dict[str, Any]:
+    """The config.json of the run to resume; it must have the settings of ``run_config``."""
+    path = out / "config.json"
+    if not path.exists():
+        raise TrainConfigError(f"nothing to resume: no config.json in {out}")
+    try:
+        prior = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise TrainConfigError(f"cannot resume: {path} is not valid JSON ({exc})") from exc
+    new = json.loads(json.dumps({k: run_config[k] for k in _RESUME_KEYS}, default=str))
+    differ = [k for k in _RESUME_KEYS if k in prior and prior[k] != new[k]]
+    if differ:
+        raise TrainConfigError(f"cannot resume {out}: its {differ} differ from this run's")
+    return prior
+
+
+def _continue_monitor_clock(vec_env, monitor_dir: Path) -> None:
+    """Let the Monitors of a resumed run append to the run's CSVs on the run's clock (their
+    ``t`` counts from the first run's start, so the rows stay in time order)."""
+    for i in range(vec_env.num_envs):
+        path = monitor_dir / f"{i}.monitor.csv"
+        try:
+            header = json.loads(path.read_text().splitlines()[0].lstrip("#"))
+        except (OSError, IndexError, json.JSONDecodeError):
+            continue
+        vec_env.set_attr("t_start", float(header["t_start"]), indices=[i])
 
 
 def load_model(path: str | Path):
