@@ -88,7 +88,8 @@ def train(
         seed: seed of SB3 (networks, exploration) and of the envs (env ``i`` gets ``seed + i``).
         env_config: the environment (default ``EnvConfig()``: default scenario, filter on, 50 Hz).
         n_envs: parallel envs; ``SubprocVecEnv`` when > 1.
-        hyperparams: SB3 constructor arguments over ``DEFAULT_HYPERPARAMS[algo]``.
+        hyperparams: SB3 constructor arguments over ``DEFAULT_HYPERPARAMS[algo]`` (an off-policy
+            buffer_size defaults to ``timesteps``: the same learning, see ``_cap_replay_buffer``).
         torch_threads: ``torch.set_num_threads`` (1 is usually fastest for small MLPs).
         normalize: wrap the envs in SB3's ``VecNormalize`` (True, or a dict of its keywords, e.g.
             ``{"norm_reward": False}``); its statistics are saved as ``out/vecnormalize.pkl``.
@@ -124,6 +125,7 @@ def train(
         cls = _algo_class(algo)
         env_config = env_config if env_config is not None else EnvConfig()
         params = {**DEFAULT_HYPERPARAMS[algo], **(hyperparams or {})}
+        _cap_replay_buffer(cls, params, timesteps)
         sb3_params = _sb3_values(params)
         normalize = _sb3_values({"normalize": normalize})["normalize"]
         normalize_kwargs = _check_arguments(
@@ -284,6 +286,18 @@ def train(
     )
     save_run_config(out / "config.json", run_config)
     return model, run_config
+
+
+def _cap_replay_buffer(cls, params: dict[str, Any], timesteps: Any) -> None:
+    """Unless ``buffer_size`` is given, an off-policy algorithm's replay buffer holds ``timesteps``
+    transitions rather than SB3's 1e6: it never fills either way, so the samples, hence the
+    learning, are the same, and a checkpoint's buffer is 31 MB for 60,000 steps, not 516 MB
+    (pickled ReplayBuffer sizes of this env)."""
+    import inspect
+
+    default = inspect.signature(cls.__init__).parameters.get("buffer_size")
+    if default is not None and "buffer_size" not in params and isinstance(timesteps, int):
+        params["buffer_size"] = max(1, min(int(default.default), timesteps))
 
 
 class _Linear:

@@ -244,3 +244,14 @@ def test_killed_process_resumes_to_the_total(tmp_path):
     assert run["timesteps_done"] == 1000 and run["resumed_from"] == [t]
     model, _ = load_model(out)
     assert model.num_timesteps == 1000
+
+
+def test_replay_buffer_capped_at_the_timesteps_learns_the_same(tmp_path):
+    # SB3's 1e6 buffer never fills in 150 steps, so capping it at 150 changes nothing
+    params = {k: v for k, v in TINY_SAC.items() if k != "buffer_size"}
+    kw = {"env_config": ENV, "progress_bar": False, "tensorboard": False}
+    capped, cfg = train("sac", 150, tmp_path / "a", hyperparams=params, **kw)
+    full, _ = train("sac", 150, tmp_path / "b", hyperparams={**params, "buffer_size": 10**6}, **kw)
+    assert cfg["hyperparams"]["buffer_size"] == 150 and capped.replay_buffer.buffer_size == 150
+    for a, b in zip(capped.policy.parameters(), full.policy.parameters(), strict=True):
+        assert a.detach().numpy().tobytes() == b.detach().numpy().tobytes()
