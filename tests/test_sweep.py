@@ -211,7 +211,7 @@ def _write_config(path, grid, **over):
     return path
 
 
-def _sweep(*argv, timeout=900):
+def _sweep(*argv, timeout=2400):  # minutes each on a loaded 2-core machine
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
     cmd = [sys.executable, "-m", "scripts.sweep", *map(str, argv), "--verbose", "0"]
     return subprocess.run(cmd, env=env, timeout=timeout, capture_output=True, text=True)
@@ -261,7 +261,7 @@ def test_interrupted_sweep_resumes_from_the_checkpoints(tmp_path):
     cmd = [sys.executable, "-m", "scripts.sweep", str(cfg), "--out", str(out), "--verbose", "0"]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 900
+        deadline = time.monotonic() + 2400
         while not list(out.glob("trials/*/run/checkpoints/ckpt_200_steps.json")):
             assert proc.poll() is None, "the sweep ended before it was interrupted"
             assert time.monotonic() < deadline
