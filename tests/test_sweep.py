@@ -339,3 +339,8 @@ def test_sweep_on_a_running_cluster(tmp_path):
         head.terminate()  # --block: the head stops the processes it started
         head.wait(timeout=120)
         shutil.rmtree(temp, ignore_errors=True)
+
+
+def test_shipped_sweep_config_loads():
+    cfg = load_config(Path(__file__).resolve().parent.parent / "sweeps" / "sac_filter_5seeds.yaml")
+    assert len(grid_points(cfg)) == 10 and cfg["timesteps"] == 60000
