@@ -14,6 +14,8 @@ name            class                           package (extra)
 ``sbx_sac``     ``sbx.SAC``                     sbx-rl, JAX (``sbx``)
 ``sbx_ppo``     ``sbx.PPO``                     sbx-rl, JAX (``sbx``)
 ``sbx_tqc``     ``sbx.TQC``                     sbx-rl, JAX (``sbx``)
+``sac_lag``     ``agents.lagrangian.SACLag...`` stable-baselines3 (``train``); no filter: the
+                                                constrained-RL baseline (cost from ``info``)
 ==============  ==============================  =================================================
 
 One more algorithm is one line: ``ALGOS["name"] = "package.module:Class"``.
@@ -62,10 +64,12 @@ ALGOS: dict[str, str] = {
     "sbx_sac": "sbx:SAC",
     "sbx_ppo": "sbx:PPO",
     "sbx_tqc": "sbx:TQC",
+    # the constrained-RL baseline (issue 16): SAC with a cost critic and a Lagrange multiplier
+    "sac_lag": "agents.lagrangian:SACLagrangian",
 }
 
 #: top-level package -> the pip extra of this project that installs it.
-EXTRAS = {"stable_baselines3": "train", "sb3_contrib": "contrib", "sbx": "sbx"}
+EXTRAS = {"stable_baselines3": "train", "sb3_contrib": "contrib", "sbx": "sbx", "agents": "train"}
 
 VECNORMALIZE_FILE = "vecnormalize.pkl"
 

@@ -43,6 +43,7 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
     "sbx_sac": {"learning_starts": 1000, "policy_kwargs": {"net_arch": [128, 128]}},
     "sbx_tqc": {"learning_starts": 1000, "policy_kwargs": {"net_arch": [128, 128]}},
     "sbx_ppo": {"n_steps": 1024, "batch_size": 64, "policy_kwargs": {"net_arch": [64, 64]}},
+    "sac_lag": {"learning_starts": 1000, "policy_kwargs": {"net_arch": [128, 128]}},
 }
 
 
@@ -393,7 +394,11 @@ def _check_arguments(
             raise ValueError(f"{name} must be {kind}, got {value!r}")
     if out.exists() and not out.is_dir():
         raise ValueError(f"out {str(out)!r} exists and is not a directory")
-    accepted = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", "env"}
+    accepted: set[str] = set()  # a subclass passing **kwargs on takes its bases' arguments too
+    for klass in cls.__mro__:
+        if "__init__" in vars(klass):
+            accepted |= set(inspect.signature(vars(klass)["__init__"]).parameters)
+    accepted -= {"self", "policy", "env", "args", "kwargs"}
     unknown = sorted(set(params) - accepted)
     if unknown:
         raise ValueError(f"unknown {cls.__name__} hyperparameters {unknown}")

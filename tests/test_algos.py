@@ -206,3 +206,24 @@ def test_train_script_takes_td3(tmp_path):
     )
     model, config = load_model(out)
     assert config["algo"] == "td3" and type(model).__name__ == "TD3"
+
+
+def test_the_lagrangian_baseline_trains_by_name_and_loads_back(tmp_path):
+    from agents import EnvConfig
+    from agents.lagrangian import SACLagrangian
+    from agents.training import train
+
+    env = EnvConfig(use_filter=False, env_kwargs={"max_episode_steps": 50})
+    params = {"learning_starts": 50, "cost_limit": 5.0, "batch_size": 32}
+    model, cfg = train(
+        "sac_lag",
+        100,
+        tmp_path,
+        env_config=env,
+        hyperparams=params,
+        progress_bar=False,
+        tensorboard=False,
+    )
+    assert isinstance(model, SACLagrangian) and model.cost_limit == 5.0
+    loaded, run_config = load_model(tmp_path)
+    assert isinstance(loaded, SACLagrangian) and run_config["algo"] == "sac_lag"
