@@ -348,7 +348,7 @@ def run_trial(config: dict[str, Any], report=None) -> dict[str, Any]:
             resume=(run_dir / "config.json").exists(),
             command=f"agents.sweep trial {name}",
         )
-        env = make_env(env_config, monitor=False)
+        env = make_env(env_config.for_evaluation(), monitor=False)  # the registered 10 s
         try:
             records, _ = evaluate(
                 _eval_policy(model, run_dir), env, int(c["eval_episodes"]), seed=int(c["eval_seed"])

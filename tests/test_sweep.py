@@ -344,3 +344,15 @@ def test_sweep_on_a_running_cluster(tmp_path):
 def test_shipped_sweep_config_loads():
     cfg = load_config(Path(__file__).resolve().parent.parent / "sweeps" / "sac_filter_5seeds.yaml")
     assert len(grid_points(cfg)) == 10 and cfg["timesteps"] == 60000
+
+
+def test_shipped_ppo_sweep_trains_on_short_episodes_and_evaluates_on_the_registered_ones():
+    cfg = load_config(
+        Path(__file__).resolve().parent.parent / "sweeps" / "ppo_cartesian_5seeds.yaml"
+    )
+    points = grid_points(cfg)
+    assert len(points) == 10 and cfg["normalize"] is True
+    env = trial_env_config(trial_config(cfg, points[0]))
+    assert env.action_mode == "cartesian" and env.observation == "task"
+    assert env.env_kwargs["max_episode_steps"] == 1500
+    assert "max_episode_steps" not in env.for_evaluation().env_kwargs
