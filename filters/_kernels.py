@@ -27,7 +27,7 @@ filter's arrays in three buffers (each argument costs a call ~50 ns), the first 
 it calls :func:`_build_packed_table` instead: ``SafetyFilter._check_table``'s checks (detect
 only), :func:`_build_packed`, ``TableBarrier.write_rows`` and the smallest table value, then
 DAQP's inputs; :func:`_finish_packed` needs nothing new (the table rows are soft rows like the
-others). :func:`_table_minimum` gives ``SafetyFilter.evaluate`` its ``cbf["table"]``.
+others). ``SafetyFilter.evaluate`` takes ``cbf["table"]`` from ``barriers.table_minimum``.
 
 Whenever a kernel meets anything but the common case (a bad input, a non-finite wrench, a
 Jacobian near a singularity, an answer that fails the check) it returns a code without having
@@ -46,6 +46,16 @@ import math
 
 import numpy as np
 
+from .barriers import (
+    goal_rows,
+    goal_value,
+    joint_limit_minimum,
+    joint_limit_rows,
+    obstacle_minima,
+    obstacle_rows,
+    table_minimum,
+    table_rows,
+)
 from .tank import A_NEGLIGIBLE  # a module global: a compile-time constant for numba
 
 __all__ = ["kernels", "BUILD_PARAMS", "FINISH_PARAMS"]
@@ -122,13 +132,6 @@ IB_HEADER = 31
 _N_BUILD = len(BUILD_PARAMS)
 
 
-def _nanmin(m, v):
-    """``min`` as numpy's ``minimum.reduce``: NaN propagates."""
-    if math.isnan(v) or v < m:
-        return v
-    return m
-
-
 def _build_step(
     t,
     dt_state,
@@ -160,6 +163,7 @@ def _build_step(
     v_new,
     F_own,
     work,
+    hv,
 ):
     """One step's QP written into the assembler's arrays (see the module docstring).
 
@@ -293,45 +297,16 @@ def _build_step(
     for j in range(n):
         P[j, j] = 2.0 * W
         qv[j] = q_ref[j] * c
-    # --- ObstacleBarrier.write_rows: rows 0..k-1
-    xi_s, D_min, alpha = prm[1], prm[2], prm[3]
-    c = -2.0 * xi_s
-    h_obs_min = math.inf
-    dist = math.inf
-    for i in range(k):
-        g0 = (points[i, 0] - obs_pos[0]) * c
-        g1 = (points[i, 1] - obs_pos[1]) * c
-        g2 = (points[i, 2] - obs_pos[2]) * c
-        for j in range(n):
-            A[i, j] = g0 * pj[i, 0, j] + g1 * pj[i, 1, j] + g2 * pj[i, 2, j]
-        d0, d1, d2 = points[i, 0] - obs_pos[0], points[i, 1] - obs_pos[1], points[i, 2] - obs_pos[2]
-        sq = d0 * d0 + d1 * d1 + d2 * d2
-        rr = radii[i] + D_min
-        rr *= rr
-        h = (sq - rr) * xi_s
-        hv = g0 * obs_vel[0] + g1 * obs_vel[1] + g2 * obs_vel[2]
-        b[i] = hv + h if alpha == 1.0 else hv + alpha * h
-        h_obs_min = _nanmin(h_obs_min, h)
-        dist = _nanmin(dist, math.sqrt(sq) - radii[i])
-    # --- JointLimitBarrier.write_rows: rows k..k+n-1 (diagonal; off-diagonals stay 0)
-    alpha = prm[4]
-    h_jl_min = math.inf
-    for i in range(n):
-        lo, hi, sc = jl[0, i], jl[1, i], jl[2, i]
-        A[k + i, i] = ((q[i] * 2.0 - hi) - lo) * sc
-        h = (hi - q[i]) * sc * (q[i] - lo)
-        b[k + i] = h * alpha
-        h_jl_min = _nanmin(h_jl_min, h)
-    # --- GoalBarrier.write_rows (or SafetyFilter._h_goal)
-    xi_p = prm[5]
-    e0, e1, e2 = p[0] - goal_pos[0], p[1] - goal_pos[1], p[2] - goal_pos[2]
-    h_goal = -xi_p * (e0 * e0 + e1 * e1 + e2 * e2)
+    # --- the barriers' rows (filters.barriers: obstacle 0..k-1, joint limits k..k+n-1, goal)
+    h_obs_min, dist = obstacle_rows(
+        points, pj, radii, obs_pos, obs_vel, prm[1], prm[2], prm[3], A, b, 0, hv
+    )
+    h_jl_min = joint_limit_rows(q, jl[0], jl[1], jl[2], prm[4], A, b, k, hv)
     row = lay[0]
     if row >= 0:
-        c = 2.0 * xi_p
-        for j in range(n):
-            A[row, j] = (e0 * J[0, j] + e1 * J[1, j] + e2 * J[2, j]) * c
-        b[row] = prm[6] * h_goal
+        h_goal = goal_rows(p, goal_pos, J, prm[5], prm[6], A, b, row, hv)
+    else:
+        h_goal = goal_value(p, goal_pos, prm[5])[0]
     # --- SafetyFilter.build's passivity row, scaled to a unit normal
     row = lay[1]
     if row >= 0:
@@ -661,6 +636,8 @@ def _build_packed(
     o = ib[IB_F]
     F_adm = fp[o : o + 6]
     F_tank = fp[o + 6 : o + 12]
+    o = ib[IB_R]  # scratch (the residuals of _finish_step): the barrier values
+    hv = flat[o : o + m2]
     o = ib[IB_PF]  # _finish_step's T (and dropout: none with the state's own wrench)
     fp[o + 3] = prm[13]
     if mode & 3 == MODE_FULL:
@@ -696,6 +673,7 @@ def _build_packed(
         v_new,
         F_own,
         work,
+        hv,
     )
     if code == OK:
         fp[ib[IB_PF] + 8] = work[2 * n + 3]  # W, for _finish_step
@@ -811,32 +789,15 @@ def _build_packed_table(
     if code != OK:
         return code
     nx = ib[IB_NX]
-    row = ib[IB_TAB]
-    alpha, off = fp[o], th + fp[o + 1]
-    oa, ob = ib[IB_A], ib[IB_B]
-    h_min = math.inf
-    for i in range(c):
-        h = tp[i, 2] - off
-        r = oa + (row + i) * nx
-        for j in range(n):
-            flat[r + j] = -tj[i, 2, j]
-        flat[ob + row + i] = 0.0 + alpha * h  # dh/dt + alpha h, dh/dt = 0 (Barrier.write_rows)
-        h_min = _nanmin(h_min, h)
+    m2 = ib[IB_M2]
+    A = flat[ib[IB_A] : ib[IB_A] + m2 * nx].reshape((m2, nx))
+    b = flat[ib[IB_B] : ib[IB_B] + m2]
+    hv = flat[ib[IB_R] : ib[IB_R] + m2]
+    h_min = table_rows(tp, tj, th, fp[o + 1], fp[o], A, b, ib[IB_TAB], hv)
     fp[o + 2] = h_min
     if mode & MODE_DAQP:
         _daqp_packed(flat, fp, ib, dflat)
     return code
-
-
-def _table_minimum(tp, th, margin):
-    """The smallest ``TableBarrier`` value ``z_i - (th + margin)`` of ``table_points`` ``tp``
-    (c, 3), NaN if one is NaN (``np.minimum.reduce``), for
-    :meth:`filters.core.SafetyFilter.evaluate`."""
-    off = th + margin
-    h_min = math.inf
-    for i in range(tp.shape[0]):
-        h_min = _nanmin(h_min, tp[i, 2] - off)
-    return h_min
 
 
 def _finish_packed(x, flat, fp, ib, q_ref, q_nom, J, v_new, q_safe):
@@ -1020,44 +981,18 @@ _KERNELS = None
 
 
 def _barrier_minima(points, radii, obs_pos, q, scale, q_max, q_min, D_min, xi_s, p, goal_pos, xi_p):
-    """``(min h_obstacle, obstacle distance, min h_joint_limits, h_goal, finite)`` of a state:
-    the arithmetic of ``filters.core._evaluate_scalar`` and ``SafetyFilter._h_goal`` (the same
-    operations in the same order), for :meth:`filters.core.SafetyFilter.evaluate` (the
-    wrapper's ``info`` of every new state). ``finite`` covers the obstacle and joint-limit
-    values only, as ``_evaluate_scalar``'s test does (False also when ``p`` or ``goal_pos`` is
-    not of length 3)."""
-    ox, oy, oz = obs_pos[0], obs_pos[1], obs_pos[2]
-    acc = 0.0
-    h_obs_min = dist = math.inf
-    for i in range(points.shape[0]):
-        dx, dy, dz = points[i, 0] - ox, points[i, 1] - oy, points[i, 2] - oz
-        sq = dx * dx + dy * dy + dz * dz
-        r = radii[i]
-        rr = r + D_min
-        h = xi_s * (sq - rr * rr)
-        d = math.sqrt(sq) - r if sq >= 0.0 else math.nan
-        acc += h + d
-        if h < h_obs_min:
-            h_obs_min = h
-        if d < dist:
-            dist = d
-    h_jl_min = math.inf
-    for i in range(q.shape[0]):
-        h = scale[i] * (q_max[i] - q[i]) * (q[i] - q_min[i])
-        acc += h
-        if h < h_jl_min:
-            h_jl_min = h
-    finite = math.isfinite(acc) and h_obs_min != math.inf and h_jl_min != math.inf
-    if p.shape[0] != 3 or goal_pos.shape[0] != 3:  # not a position: filter.evaluate decides
-        return h_obs_min, dist, h_jl_min, math.nan, False
-    ex, ey, ez = p[0] - goal_pos[0], p[1] - goal_pos[1], p[2] - goal_pos[2]
-    h_goal = -xi_p * (ex * ex + ey * ey + ez * ez)
-    return h_obs_min, dist, h_jl_min, h_goal, finite
+    """``(min h_obstacle, obstacle distance, min h_joint_limits, h_goal)`` of a state, for
+    :meth:`filters.core.SafetyFilter.evaluate` (the wrapper's ``info`` of every new state): the
+    barriers' own functions (:mod:`filters.barriers`), in one call."""
+    h_obs_min, dist = obstacle_minima(points, radii, obs_pos, xi_s, D_min)
+    h_jl_min = joint_limit_minimum(q, q_min, q_max, scale)
+    h_goal = goal_value(p, goal_pos, xi_p)[0]
+    return h_obs_min, dist, h_jl_min, h_goal
 
 
 def kernels():
     """The compiled ``(_build_packed, _finish_packed, _daqp_inputs, _piqp_reduce, _piqp_expand,
-    _barrier_minima, _build_packed_table, _table_minimum)`` (``_build_step``, ``_finish_step``
+    _barrier_minima, _build_packed_table, table_minimum)`` (``_build_step``, ``_finish_step``
     compiled too, under their names),
     made on the first call: loaded from numba's on-disk cache, or compiled (seconds) the first
     time after an install or an edit of this file."""
@@ -1076,7 +1011,6 @@ def kernels():
         # the helpers first, rebound under their module names: the kernels compiled below call
         # what these names hold when they are compiled
         g = globals()
-        g["_nanmin"] = numba.njit(f8(f8, f8), inline="always", **jit)(_nanmin)
         g["_inverse_apply"] = numba.njit(b1(m2, v, f8, v), **jit)(_inverse_apply)
         g["_build_step"] = numba.njit(
             i8(
@@ -1110,8 +1044,9 @@ def kernels():
                 v,
                 v,
                 v,
+                v,
             ),
-            inline="always",
+            inline="never",
             **jit,
         )(_build_step)
         g["_finish_step"] = numba.njit(
@@ -1129,14 +1064,14 @@ def kernels():
             i8(f8, f8, v, v, v, m2, m2, m3, v, v, v, v, v, v, v, v, iv, i8, v, v, v, v, m2, m3, f8),
             **jit,
         )(_build_packed_table)
-        table_min = numba.njit(f8(m2, f8, f8), **jit)(_table_minimum)
+        table_min = numba.njit(f8(m2, f8, f8), **jit)(table_minimum.py_func)
         finish = numba.njit(i8(v, v, v, iv, v, v, m2, v, v), **jit)(_finish_packed)
         reduce = numba.njit(
             t.UniTuple(i8, 2)(m2, v, m2, v, v, v, iv, v, v, v, v, v, v, iv, iv), **jit
         )(_piqp_reduce)
         expand = numba.njit(t.none(v, i8, iv, m2, v, iv, v), **jit)(_piqp_expand)
-        minima = numba.njit(
-            t.Tuple((f8, f8, f8, f8, b1))(m2, v, v, v, v, v, v, f8, f8, v, v, f8), **jit
-        )(_barrier_minima)
+        minima = numba.njit(t.UniTuple(f8, 4)(m2, v, v, v, v, v, v, f8, f8, v, v, f8), **jit)(
+            _barrier_minima
+        )
         _KERNELS = (build, finish, daqp, reduce, expand, minima, build_table, table_min)
     return _KERNELS

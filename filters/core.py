@@ -433,7 +433,7 @@ class SafetyFilter:
             and fields[0].shape[1] == 3
             and fields[1].shape == (fields[0].shape[0], 3, self.n)
         ):
-            # the common case compiled (_kernels._table_minimum: the same arithmetic); arrays of
+            # the common case compiled (filters.barriers.table_minimum); arrays of
             # another type or layout, or anything _check_table refuses: the numpy code below
             try:
                 return _KERNELS[7](fields[0], fields[2], table.margin)
@@ -443,21 +443,21 @@ class SafetyFilter:
         return float(_min_reduce(table.compute_barrier(state)))
 
     def _evaluate_standard(self, state) -> tuple[dict[str, float], dict[str, bool], float, float]:
-        """:meth:`evaluate` of the obstacle, joint-limit and goal barriers."""
+        """:meth:`evaluate` of the obstacle, joint-limit and goal barriers: the minima and
+        ``h_goal`` in one compiled call (the barriers' own functions), or through the barrier
+        objects for arrays of another type or layout, or barrier subclasses."""
         obstacle = self.barriers["obstacle"]
         jl = self.barriers["joint_limits"]
+        cfg = self.config
+        values = None
         if type(obstacle) is ObstacleBarrier and type(jl) is JointLimitBarrier:
-            # the minima and h_goal in one compiled call (_kernels._barrier_minima: the
-            # operations of _evaluate_scalar and _h_goal in the same order, so the same values);
-            # arrays of another type or layout, or a non-finite value: the Python paths below
-            cfg = self.config
             try:
-                h_obs, dist, h_jl, h_goal, finite = _KERNELS[5](
+                values = _KERNELS[5](
                     state.points,
                     state.point_radii,
                     state.obstacle_pos,
                     state.q,
-                    jl._scale,
+                    jl.scale,
                     jl.q_max,
                     jl.q_min,
                     obstacle.D_min,
@@ -467,57 +467,32 @@ class SafetyFilter:
                     cfg.xi_p,
                 )
             except TypeError:  # no such compiled signature
-                finite = False
-            if finite:
-                return _summary_dicts(
-                    cfg,
-                    dist,
-                    h_obs,
-                    h_jl,
-                    h_goal,
-                    self.tank.energy,
-                    state.obstacle_radius,
-                    self._outside_limits(state.q),
-                )
-            out = _evaluate_scalar(
-                cfg,
-                obstacle,
-                jl,
-                state,
-                self._h_goal(state),
-                self.tank.energy,
-                self._outside_limits(state.q),
-            )
-            if out is not None:
-                return out
-        sq = None
-        if type(obstacle) is ObstacleBarrier:  # h and the squared distances in one pass
-            h_obs, sq = obstacle.barrier_and_sq(state)
-        else:
-            h_obs = obstacle.compute_barrier(state)
-        h_jl = self.barriers["joint_limits"].compute_barrier(state)
-        return self._summarise(state, h_obs, h_jl, self._h_goal(state), self.tank.energy, sq)
-
-    def _h_goal(self, state) -> float:
-        """``-xi_p ||p - p_goal||^2`` (scalar arithmetic: cheaper than numpy on (3,) arrays)."""
-        px, py, pz = state.p.tolist()
-        gx, gy, gz = state.goal_pos.tolist()
-        ex, ey, ez = px - gx, py - gy, pz - gz
-        return -self.config.xi_p * (ex * ex + ey * ey + ez * ez)
-
-    def _summarise(self, state, h_obs, h_jl, h_goal, T, sq=None):
-        """``sq``: the squared distances ``||c_i - p_obs||^2`` if known (else from ``h_obs``)."""
-        return _summary(
-            self.config,
-            state.point_radii,
-            state.obstacle_radius,
+                values = None
+        if values is None:
+            h_obs, dist = self._obstacle_summary(state, obstacle.compute_barrier(state))
+            h_jl = float(_min_reduce(jl.compute_barrier(state)))
+            values = h_obs, dist, h_jl, self._h_goal(state)
+        h_obs, dist, h_jl, h_goal = values
+        return _summary_dicts(
+            cfg,
+            dist,
             h_obs,
             h_jl,
             h_goal,
-            T,
-            sq,
+            self.tank.energy,
+            state.obstacle_radius,
             self._outside_limits(state.q),
         )
+
+    def _obstacle_summary(self, state, h_obs: np.ndarray) -> tuple[float, float]:
+        """``(min h_obstacle, smallest distance [m])`` from a barrier's values ``h_obs``; the
+        distance is geometry (``||c_i - p_obs|| - r_i``), whatever barrier gave the rows."""
+        dist = ObstacleBarrier(self.config.xi_s, 0.0).minima(state)[1]
+        return float(_min_reduce(h_obs)), dist
+
+    def _h_goal(self, state) -> float:
+        """``h`` of the goal (:func:`filters.barriers.goal_value`)."""
+        return float(GoalBarrier(self.config.xi_p).compute_barrier(state)[0])
 
     def _outside_limits(self, q) -> bool | None:
         """Whether a joint is outside ``[q_min, q_max]``, with a joint-limit margin (the
@@ -549,7 +524,7 @@ class SafetyFilter:
         values = {}
         for name, _rows, _cols in L.families:
             G_view, h_view = asm.rows(name)
-            values[name] = self.barriers[name].write_rows(state, G_view, h_view)
+            G_view[...], h_view[...], values[name] = self.barriers[name].compute_rows(state)
         if L.passivity is not None:
             # The row scaled to a unit normal (the same half-space): raw, its coefficients are
             # often ~1e-9 J s/rad, and at T = eps (rhs 0) the default interior-point solver then
@@ -616,19 +591,20 @@ class SafetyFilter:
         x, solver_status = self.backend.solve(problem)
         self.last_solve_time_s = time.perf_counter() - t_solve
         h_goal = float(values["goal"][0]) if "goal" in values else self._h_goal(state)
+        h_obs, dist = self._obstacle_summary(state, values["obstacle"])
         summary = (
-            _summary,
+            _summary_dicts,
             cfg,
-            state.point_radii.copy(),
-            float(state.obstacle_radius),
-            values["obstacle"],
-            values["joint_limits"],
+            dist,
+            h_obs,
+            float(_min_reduce(values["joint_limits"])),
             h_goal,
             T_before,
-            getattr(self.barriers["obstacle"], "last_sq", None),
+            float(state.obstacle_radius),
             self._outside_limits(state.q),
-            float(_min_reduce(values["table"])) if "table" in values else None,
         )
+        if "table" in values:
+            summary = (_summary_dicts_table, float(_min_reduce(values["table"])), *summary[1:])
         return self._finish(
             state,
             x,
@@ -825,7 +801,7 @@ class SafetyFilter:
         pf = view("pf", n_prm + 6 + len(spans))  # prm then out (_kernels._finish_step)
         prm_finish, fo = pf[:n_prm], pf[n_prm:]
         prm_finish[:] = [values[k] for k in _kernels.FINISH_PARAMS]
-        view("limits", 3 * n)[:] = np.array([jl.q_min, jl.q_max, jl._scale]).ravel()
+        view("limits", 3 * n)[:] = np.array([jl.q_min, jl.q_max, jl.scale]).ravel()
         M, D = view("M", 6), view("D", 6)
         M[:], D[:] = adm.M, adm.D  # constant gains (a schedule's: copied in each step)
         work = view("work", 2 * n + 11)  # a (n), F_rep (3), jv (n), out (8)
@@ -1221,31 +1197,6 @@ def _repair_passivity(q, a, flow, rhs, lb, ub):
     return q * (rhs / -flow)
 
 
-def _summary(cfg, r, obstacle_radius, h_obs, h_jl, h_goal, T, sq, outside=None, h_table=None):
-    """``(cbf, violation, cost, obstacle_distance)`` of :class:`FilterReport` from the
-    barrier values; ``r``: the points' radii; ``sq``: their squared distances to the obstacle
-    centre, or None (then recovered from ``h_obs``)."""
-    if sq is None:
-        # ||c_i - p_obs||^2 recovered from h_i, so the distance costs no second pass
-        sq = h_obs / cfg.xi_s + (cfg.D_min + cfg.D_margin + r) ** 2
-        np.maximum(sq, 0.0, out=sq)
-    sql, rl, hjl, hob = sq.tolist(), r.tolist(), h_jl.tolist(), h_obs.tolist()
-    if math.isfinite(sum(sql) + sum(rl) + sum(hjl) + sum(hob)):  # Python's min: no NaN
-        dist = min([math.sqrt(v) - ri for v, ri in zip(sql, rl, strict=True)])
-        h_jl_min = min(hjl)
-        h_obs_min = min(hob)
-    else:  # numpy's reductions propagate NaN
-        d = np.sqrt(sq)
-        d -= r
-        dist = float(_min_reduce(d))
-        h_jl_min = float(_min_reduce(h_jl))
-        h_obs_min = float(_min_reduce(h_obs))
-    out = _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, obstacle_radius, outside)
-    if h_table is not None:
-        out[0]["table"] = h_table
-    return out
-
-
 def _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, obstacle_radius, outside=None):
     """``outside``: whether a joint is outside its limits, if the barrier's margin keeps
     ``h_jl_min < 0`` from telling (SafetyFilter._outside_limits)."""
@@ -1271,35 +1222,3 @@ def _summary_dicts_table(h_table, *args):
     out = _summary_dicts(*args)
     out[0]["table"] = h_table
     return out
-
-
-def _evaluate_scalar(cfg, obstacle, jl, state, h_goal, T, outside=None):
-    """:meth:`SafetyFilter.evaluate` for the standard barriers in scalar arithmetic (the same
-    operations in the same order as the numpy path, so the same values); None if an input is
-    not finite (the numpy path then propagates NaN as before)."""
-    ox, oy, oz = state.obstacle_pos.tolist()
-    D_min, xi_s = obstacle.D_min, obstacle.xi_s
-    acc = 0.0
-    h_obs_min = dist = math.inf
-    for (cx, cy, cz), r in zip(state.points.tolist(), state.point_radii.tolist(), strict=True):
-        dx, dy, dz = cx - ox, cy - oy, cz - oz
-        sq = dx * dx + dy * dy + dz * dz
-        rr = r + D_min
-        h = xi_s * (sq - rr * rr)
-        d = math.sqrt(sq) - r if sq >= 0.0 else math.nan
-        acc += h + d
-        if h < h_obs_min:
-            h_obs_min = h
-        if d < dist:
-            dist = d
-    h_jl_min = math.inf
-    for q, s, hi, lo in zip(
-        state.q.tolist(), jl._scale.tolist(), jl.q_max.tolist(), jl.q_min.tolist(), strict=True
-    ):
-        h = s * (hi - q) * (q - lo)
-        acc += h
-        if h < h_jl_min:
-            h_jl_min = h
-    if not math.isfinite(acc) or h_obs_min == math.inf or h_jl_min == math.inf:
-        return None
-    return _summary_dicts(cfg, dist, h_obs_min, h_jl_min, h_goal, T, state.obstacle_radius, outside)

@@ -6,7 +6,7 @@ import pickle
 
 import numpy as np
 import pytest
-from test_filter_kinematics import DT, Q_HOME, WIDE, cartesian_state, ur10e_state
+from helpers import DT, Q_HOME, WIDE, cartesian_state, ur10e_state
 
 from filters import FilterConfig, FilterConfigError, FilterInputError, RobotState, SafetyFilter
 

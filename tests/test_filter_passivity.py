@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 import pytest
-from test_filter_kinematics import DT, WIDE, cartesian_state
+from helpers import DT, WIDE, cartesian_state
 
 from filters import FilterConfig, SafetyFilter, SinusoidalGains
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import qpsolvers
-from test_filter_kinematics import Q_HOME, WIDE, cartesian_state, ur10e_state
+from helpers import Q_HOME, WIDE, cartesian_state, ur10e_state
 
 from filters import FilterConfig, QPLayout, SafetyFilter, check_solution
 

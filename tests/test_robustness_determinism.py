@@ -8,7 +8,6 @@ process) to every output, a fresh process and reset leakage; the soak itself is
 from __future__ import annotations
 
 import copy
-import hashlib
 import pickle
 import subprocess
 import sys
@@ -16,56 +15,20 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import SafetyMonitor, make_filtered
-
-ENV_KW = {"ft_noise_std": (2.0, 0.2), "ft_dropout": 0.02}
-
-
-def _trajectory(env, seed: int, steps: int = 300) -> list[bytes]:
-    """Observation, reward, tank, filter output and barrier values of each step, as bytes."""
-    m = SafetyMonitor(env)
-    obs, _ = m.reset(seed=seed)
-    actions = np.random.default_rng(seed).uniform(-1.2, 1.2, (steps, 6))
-    out = [obs.tobytes()]
-    for a in actions:
-        obs, r, te, tr, info = m.step(a)
-        out.append(
-            obs.tobytes()
-            + np.array(
-                [
-                    r,
-                    info["tank_energy"],
-                    info["cbf"]["obstacle"],
-                    info["cbf"]["joint_limits"],
-                    te,
-                    tr,
-                ]
-            ).tobytes()
-            + info["q_dot_safe"].tobytes()
-            + info["q_dot_ref"].tobytes()
-        )
-        if te or tr:
-            break
-    return out
-
-
-def _digest(seed: int) -> str:
-    return hashlib.sha256(
-        b"".join(_trajectory(make_filtered("default", env_kwargs=ENV_KW), seed))
-    ).hexdigest()
-
+from conftest import make_filtered
+from helpers import ENV_KW, trajectory, trajectory_digest
 
 SCRIPT = """
 import sys
 sys.path.insert(0, {tests!r})
-from test_robustness_determinism import _digest
-print(_digest({seed}))
+from helpers import trajectory_digest
+print(trajectory_digest({seed}))
 """
 
 
 def test_case16_same_seed_same_actions_bit_identical_also_in_a_fresh_process():
-    a = _digest(11)
-    assert a == _digest(11)
+    a = trajectory_digest(11)
+    assert a == trajectory_digest(11)
     tests = str(__import__("pathlib").Path(__file__).parent)
     out = subprocess.run(
         [sys.executable, "-c", SCRIPT.format(tests=tests, seed=11)],
@@ -75,15 +38,15 @@ def test_case16_same_seed_same_actions_bit_identical_also_in_a_fresh_process():
         check=True,
     )
     assert out.stdout.strip().splitlines()[-1] == a
-    assert _digest(12) != a
+    assert trajectory_digest(12) != a
 
 
 def test_case17_no_leakage_across_reset():
     """Episode A, reset, episode B = a fresh environment running B, bit for bit."""
     env = make_filtered("default", env_kwargs=ENV_KW)
-    _trajectory(env, seed=3, steps=400)  # A (operator, noise, clipping, tank use)
-    b_after_a = _trajectory(env, seed=4)
-    b_fresh = _trajectory(make_filtered("default", env_kwargs=ENV_KW), seed=4)
+    trajectory(env, seed=3, steps=400)  # A (operator, noise, clipping, tank use)
+    b_after_a = trajectory(env, seed=4)
+    b_fresh = trajectory(make_filtered("default", env_kwargs=ENV_KW), seed=4)
     assert b_after_a == b_fresh
 
 

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 import pytest
-from test_kernels import _assert_reports_close, _states
+from helpers import assert_reports_close, random_states
 
 from filters import FilterInputError, SafetyFilter, _kernels
 
@@ -40,7 +40,7 @@ def _table_states(seed: int, steps: int, c: int = 6):
     to 15 cm above it (every fourth state 1 m higher), random z Jacobians, so that the rows
     are often active."""
     rng = np.random.default_rng(1000 + seed)
-    for i, (s, q_nom) in enumerate(_states(seed, steps)):
+    for i, (s, q_nom) in enumerate(random_states(seed, steps)):
         s.table_height = float(rng.uniform(-0.05, 0.05))
         z = s.table_height + rng.uniform(-0.05, 0.15, c) + (1.0 if i % 4 == 3 else 0.0)
         s.table_points = np.column_stack([rng.uniform(-1, 1, (c, 2)), z])
@@ -71,7 +71,7 @@ def test_fast_step_with_table_rows_equals_the_general_path(name, monkeypatch):
         u_fast = fast.step(s, q_nom)
         u_ref = ref._step_general(s, np.asarray(q_nom, dtype=float), time.perf_counter())
         np.testing.assert_allclose(u_fast, u_ref, rtol=1e-9, atol=1e-11)
-        _assert_reports_close(fast.last_report, ref.last_report)
+        assert_reports_close(fast.last_report, ref.last_report)
         assert "table" in fast.last_report.cbf and "table" in fast.last_report.slack
         assert fast.tank_energy == pytest.approx(ref.tank_energy, rel=1e-12, abs=1e-14)
         np.testing.assert_allclose(fast.admittance.v_a, ref.admittance.v_a, rtol=1e-9, atol=1e-12)
@@ -93,86 +93,6 @@ def test_fast_step_with_table_rows_equals_the_general_path(name, monkeypatch):
     assert n_table > 30  # the table rows were active
     if name == "low_tank":  # the tank near its floor: the passivity row binds too
         assert n_tank > 3 and n_both > 0
-
-
-def test_table_kernel_equals_the_build_kernel_and_the_barrier():
-    """_build_packed_table writes what _build_packed writes, plus TableBarrier.write_rows'
-    rows, bit for bit, and DAQP's inputs of the whole QP."""
-    f = SafetyFilter(table_margin=0.02, alpha_table=2.0)
-    n_checked = 0
-    for s, q_nom in _table_states(5, 40):
-        f.step(s, q_nom)
-        if f._fast is None or f.last_report.fallback:
-            continue
-        asm, flat, fp, ib = f._fast[:4]
-        daqp = f._fast[17]
-        mode = 0 if daqp is None else _kernels.MODE_DAQP
-        dflat = np.zeros(0) if daqp is None else daqp[1]._dflat.copy()
-        st = (
-            s.t,
-            s.dt,
-            q_nom,
-            s.q,
-            s.p,
-            s.J,
-            s.points,
-            s.point_jacobians,
-            s.point_radii,
-            s.obstacle_pos,
-            s.obstacle_vel,
-            s.goal_pos,
-            s.wrench,
-            f.admittance.v_a.copy(),
-        )
-        flat1, fp1, dflat1 = flat.copy(), fp.copy(), dflat.copy()
-        outs = [tuple(np.empty(k) for k in (f.n, 6, 6)) for _ in range(2)]
-        c1 = BUILD_TABLE(
-            *st,
-            flat1,
-            fp1,
-            ib,
-            mode,
-            *outs[0],
-            dflat1,
-            s.table_points,
-            s.table_point_jacobians,
-            s.table_height,
-        )
-        flat2, fp2, dflat2 = flat.copy(), fp.copy(), dflat.copy()
-        c2 = _kernels.kernels()[0](*st, flat2, fp2, ib, 0, *outs[1], dflat2)
-        assert c1 == c2
-        if c1 != _kernels.OK:  # a dropout, a singular J: nothing written, as _build_packed
-            continue
-        G2 = flat2[asm.flat_offsets["_A"] :][: asm.G.size].reshape(asm.G.shape)
-        h2 = flat2[asm.flat_offsets["_b"] :][: asm.h.size]
-        rows = dict((name, r) for name, r, _ in asm.layout.families)["table"]
-        h_tab = f.barriers["table"].write_rows(s, G2[rows, : f.n], h2[rows])
-        if daqp is not None:  # then DaqpBackend.solve's kernel on the whole QP
-            be = daqp[1]
-            d = {k: dflat2[o : o + be._dflat.size] for k, o in be.dflat_offsets.items()}
-            m, nx = be.m, be.n
-            work = fp2[ib[_kernels.IB_WORK] :][: 2 * f.n + 11]
-            work[2 * f.n + 10] = _kernels.kernels()[2](
-                G2,
-                h2,
-                asm.lb,
-                asm.ub,
-                be._row_mode,
-                d["G"][: m * nx].reshape(m, nx),
-                d["bupper"][: nx + m],
-                d["blower"][: nx + m],
-                asm.P,
-                d["P_last"][: nx * nx + 1],
-            )
-            assert dflat1.tobytes() == dflat2.tobytes()
-        o = ib[_kernels.IB_TABP]
-        assert fp1[o + 2] == float(np.minimum.reduce(h_tab))
-        fp2[o + 2] = fp1[o + 2]
-        assert flat1.tobytes() == flat2.tobytes() and fp1.tobytes() == fp2.tobytes()
-        for u, w in zip(*outs, strict=True):
-            assert u.tobytes() == w.tobytes()
-        n_checked += 1
-    assert n_checked > 15
 
 
 def test_table_minimum_equals_numpy():
@@ -269,7 +189,7 @@ def test_the_filtered_env_with_table_rows_takes_the_fast_path(monkeypatch):
         u = step(state, q_nom)
         u_ref = ref._step_general(state, np.asarray(q_nom, dtype=float), time.perf_counter())
         np.testing.assert_allclose(u, u_ref, rtol=1e-9, atol=1e-11)
-        _assert_reports_close(f.last_report, ref.last_report)
+        assert_reports_close(f.last_report, ref.last_report)
         h = float(np.minimum.reduce(ref.barriers["table"].compute_barrier(state)))
         assert f.evaluate(state)[0]["table"] == h
         n_steps.append(1)
