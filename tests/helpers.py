@@ -18,7 +18,7 @@ import pytest
 from conftest import SafetyMonitor, make_filtered
 
 from envs.kinematics import dh_transforms
-from filters import Barrier, RobotState
+from filters import Barrier, RobotState, SafetyFilter
 
 LINK_RADIUS = 0.06
 DT = 0.002
@@ -164,11 +164,13 @@ def numeric_dhdq(barrier, make_state, q):
     return np.stack(cols, axis=1)
 
 
+#: the report's values compared between two filters (not its timings; its barrier summary
+#: through the properties it gives)
 REPORT_FIELDS = [
     f.name
     for f in dataclasses.fields(__import__("filters").FilterReport)
-    if f.name not in ("solve_time_s", "step_time_s")
-]
+    if f.name not in ("solve_time_s", "step_time_s", "summary")
+] + ["cbf", "violation", "cost", "obstacle_distance"]
 
 
 def random_states(seed: int, steps: int):
@@ -353,3 +355,29 @@ def oracle_barriers(f) -> dict[str, Barrier]:
     if "table" in b:
         out["table"] = OracleTable(b["table"].margin, b["table"].alpha)
     return out
+
+
+def oracle_filter(config=None, **overrides) -> SafetyFilter:
+    """A filter whose barriers are the numpy oracles: the general path (build-then-solve)."""
+    f = SafetyFilter(config, **overrides)
+    f.barriers.update(oracle_barriers(f))
+    return f
+
+
+def assert_same_step(fast: SafetyFilter, ref: SafetyFilter, u_fast, u_ref) -> None:
+    """Command, report, filter state and QP of two filters after the same step."""
+    np.testing.assert_allclose(u_fast, u_ref, rtol=1e-9, atol=1e-11)
+    assert_reports_close(fast.last_report, ref.last_report)
+    assert fast.tank_energy == pytest.approx(ref.tank_energy, rel=1e-12, abs=1e-14)
+    np.testing.assert_allclose(fast.admittance.v_a, ref.admittance.v_a, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(fast.admittance.F_rep, ref.admittance.F_rep, rtol=1e-12)
+    np.testing.assert_array_equal(fast._wrench_last, ref._wrench_last)
+    assert (fast._wrench_stale, fast._n_wrench_repeats) == (
+        ref._wrench_stale,
+        ref._n_wrench_repeats,
+    )
+    pa, pr = fast.last_problem, ref.last_problem
+    for field in ("P", "q", "G", "h", "lb", "ub"):
+        np.testing.assert_allclose(
+            getattr(pa, field), getattr(pr, field), rtol=1e-9, atol=1e-11, err_msg=field
+        )

@@ -1,17 +1,23 @@
-"""The compiled kernels (filters._kernels) against the Python/numpy code they replace: random
-states and inputs, finite differences for the rows, the general path for unusual inputs. No
-timing here (scripts/benchmark.py)."""
+"""The compiled step (filters._kernels) against the numpy oracles of the barriers on the general
+path (build-then-solve), finite differences for the rows, the solvers' kernels against numpy, and
+unusual inputs. No timing here (scripts/benchmark.py)."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
 import pickle
-import time
 
 import numpy as np
 import pytest
-from helpers import Q_HOME, assert_reports_close, numeric_dhdq, random_states, ur10e_state
+from helpers import (
+    Q_HOME,
+    assert_same_step,
+    numeric_dhdq,
+    oracle_filter,
+    random_states,
+    ur10e_state,
+)
 
 from filters import (
     GoalBarrier,
@@ -22,6 +28,7 @@ from filters import (
     _kernels,
     dls_solve,
 )
+from filters.admittance import _inverse_apply
 from filters.qp_backends import DaqpBackend, PiqpBackend, _cap_redundant_rows, max_violation
 
 BUILD, FINISH, DAQP_INPUTS, PIQP_REDUCE, PIQP_EXPAND = _kernels.kernels()[:5]
@@ -47,34 +54,15 @@ CONFIGS = {
 
 
 @pytest.mark.parametrize("name", list(CONFIGS))
-def test_fast_step_equals_the_general_path(name, monkeypatch):
-    """The kernels' step (SafetyFilter._step_fast) against the barrier objects and numpy
-    (SafetyFilter._step_general) on the same random states: command, report, state, QP."""
-    fast = SafetyFilter(**CONFIGS[name])
-    ref = SafetyFilter(**CONFIGS[name])
-    n_general = []
-    general = fast._step_general
-    monkeypatch.setattr(fast, "_step_general", lambda *a: n_general.append(1) or general(*a))
+def test_compiled_step_equals_the_numpy_oracle(name):
+    """The compiled step with the standard barriers against the general path with the numpy
+    oracles of the same barriers, on random states (a pushing wrench, dropouts, repeated
+    samples, singular poses): command, report, state, QP."""
+    fast, ref = SafetyFilter(**CONFIGS[name]), oracle_filter(**CONFIGS[name])
     for s, q_nom in random_states(3, 120):
-        u_fast = fast.step(s, q_nom)
-        u_ref = ref._step_general(s, np.asarray(q_nom, dtype=float), time.perf_counter())
-        np.testing.assert_allclose(u_fast, u_ref, rtol=1e-9, atol=1e-11)
-        assert_reports_close(fast.last_report, ref.last_report)
-        assert fast.tank_energy == pytest.approx(ref.tank_energy, rel=1e-12, abs=1e-14)
-        np.testing.assert_allclose(fast.admittance.v_a, ref.admittance.v_a, rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(fast.admittance.F_rep, ref.admittance.F_rep, rtol=1e-12)
-        assert fast.admittance._rep_nonzero == ref.admittance._rep_nonzero
-        np.testing.assert_array_equal(fast._wrench_last, ref._wrench_last)
-        assert (fast._wrench_stale, fast._n_wrench_repeats) == (
-            ref._wrench_stale,
-            ref._n_wrench_repeats,
-        )
-        pa, pr = fast.last_problem, ref.last_problem
-        for field in ("P", "q", "G", "h", "lb", "ub"):
-            np.testing.assert_allclose(
-                getattr(pa, field), getattr(pr, field), rtol=1e-9, atol=1e-11, err_msg=field
-            )
-    assert not n_general  # every step took the compiled path
+        u_fast, u_ref = fast.step(s, q_nom), ref.step(s, q_nom)
+        assert fast._packed[1] and not ref._packed[1]  # the standard rows; the objects' rows
+        assert_same_step(fast, ref, u_fast, u_ref)
     assert fast.n_qp_failures == ref.n_qp_failures
 
 
@@ -121,7 +109,7 @@ def test_inverse_apply_equals_dls_solve(seed):
     for _ in range(50):
         J = rng.normal(size=(6, 6))
         v = rng.normal(size=6)
-        ok = _kernels._inverse_apply(J, v, 0.05, out)
+        ok = _inverse_apply(J, v, 0.05, out)
         s_min = np.linalg.svd(J, compute_uv=False)[-1]
         if ok:  # the test only passes what is provably undamped
             assert s_min >= 0.05
@@ -131,10 +119,10 @@ def test_inverse_apply_equals_dls_solve(seed):
             assert np.linalg.norm(np.linalg.inv(J), "fro") > 1 / 0.05
     J = rng.normal(size=(6, 6))
     J[:, 3] = J[:, 1]  # singular
-    assert not _kernels._inverse_apply(J, np.ones(6), 0.05, out)
+    assert not _inverse_apply(J, np.ones(6), 0.05, out)
     J[:, 3] = 0.0  # an exactly zero pivot
-    assert not _kernels._inverse_apply(J, np.ones(6), 0.05, out)
-    assert _kernels._inverse_apply(np.eye(6) * 1e-3, np.ones(6), 0.0, out)  # no threshold
+    assert not _inverse_apply(J, np.ones(6), 0.05, out)
+    assert _inverse_apply(np.eye(6) * 1e-3, np.ones(6), 0.0, out)  # no threshold
 
 
 @pytest.mark.parametrize("scale_rows", [True, False, [14], [3, 4, 5], [1, 7, 9]], ids=str)
@@ -328,9 +316,9 @@ def test_piqp_reduction_keeps_a_slack_that_is_not_pure():
     assert status == "solved" and 7 in be._rows[: be._dims[1]]
 
 
-def test_other_array_types_take_the_general_path():
+def test_other_array_types_are_converted():
     """float32 or non-contiguous arrays: no compiled signature matches (nothing compiles
-    mid-run); the general path gives the same answer."""
+    mid-run); converted, they give the same answer."""
     s, q_nom = next(random_states(2, 1))
     s.wrench[:] = 1.0
     f_ref = SafetyFilter()
@@ -347,7 +335,7 @@ def test_other_array_types_take_the_general_path():
         assert len(BUILD.signatures) == n_sigs
 
 
-def test_custom_barrier_takes_the_general_path():
+def test_custom_barrier_class_writes_its_own_rows():
     class MyObstacle(ObstacleBarrier):
         pass
 
@@ -355,7 +343,7 @@ def test_custom_barrier_takes_the_general_path():
     f = SafetyFilter()
     f.barriers["obstacle"] = MyObstacle(10.0, 0.25)
     u = f.step(s, q_nom)
-    assert f._fast is None  # the kernels were not used
+    assert not f._packed[1]  # the rows came from the object
     np.testing.assert_allclose(u, SafetyFilter().step(s, q_nom), rtol=1e-9, atol=1e-11)
 
 
@@ -365,7 +353,7 @@ def test_pickled_fast_filter_continues_bit_for_bit():
     for s, q in states[:30]:
         f.step(s, q)
     g = pickle.loads(pickle.dumps(f))
-    assert g._fast is None
+    assert g._packed is None
     for s, q in states[30:]:
         np.testing.assert_array_equal(f.step(s, q), g.step(s, q))
         assert f.tank_energy == g.tank_energy
