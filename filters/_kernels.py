@@ -94,6 +94,26 @@ FP_PARAMS = (
     "slack_weight_sum",
 )
 (
+    # the outputs of build_step
+    O_W,
+    O_W_RAW,
+    O_H_GOAL,
+    O_H_OBSTACLE,  # the smallest over the rows, and so on
+    O_H_JOINT_LIMITS,
+    O_H_TABLE,
+    O_DISTANCE,  # the smallest obstacle distance [m]
+    O_REPULSION,  # 1.0: F_rep is nonzero
+    O_DROPOUT,
+    O_STALE,
+    O_DAQP_FLAGS,
+    # the outputs of finish_step
+    O_MAX_RESIDUAL,
+    O_OBJECTIVE,
+    O_FLOW,  # the energy credited to the tank [J]
+    O_T,  # T(k+1)
+    O_PASSIVE,  # 1.0: the passivity row binds
+    O_CORRECTION,  # ||q_dot_safe - q_dot_nominal||
+    # the parameters (FP_PARAMS; the outputs first: Python reads them as fp[:N_OUTPUTS])
     P_DT,
     P_XI_S,
     P_D_MIN,
@@ -121,27 +141,9 @@ FP_PARAMS = (
     S_T,
     S_REPEATS,  # consecutive bit-identical samples
     S_SEEN,  # finite samples seen since the reset
-    # the outputs of build_step
-    O_W,
-    O_W_RAW,
-    O_H_GOAL,
-    O_H_OBSTACLE,  # the smallest over the rows, and so on
-    O_H_JOINT_LIMITS,
-    O_H_TABLE,
-    O_DISTANCE,  # the smallest obstacle distance [m]
-    O_REPULSION,  # 1.0: F_rep is nonzero
-    O_DROPOUT,
-    O_STALE,
-    O_DAQP_FLAGS,
-    # the outputs of finish_step
-    O_MAX_RESIDUAL,
-    O_OBJECTIVE,
-    O_FLOW,  # the energy credited to the tank [J]
-    O_T,  # T(k+1)
-    O_PASSIVE,  # 1.0: the passivity row binds
-    O_CORRECTION,  # ||q_dot_safe - q_dot_nominal||
     N_SCALARS,
 ) = range(44)
+N_OUTPUTS = P_DT
 
 # ib's header: sizes and rows of the layout, then offsets of the assembler's arrays in flat,
 # then those of DAQP's buffer (-1: DAQP's inputs are not written)
@@ -264,11 +266,20 @@ def _check_inputs(
     dt = fp[P_DT]
     if not abs(dt_state - dt) <= 1e-9 * dt:
         return BAD_STATE
-    total = np.sum(q) + np.sum(p) + np.sum(obs_pos) + np.sum(obs_vel) + np.sum(J)
-    total += np.sum(points) + np.sum(pj) + np.sum(radii)
+    total = _total(q) + _total(p) + _total(obs_pos) + _total(obs_vel) + _total(J.ravel())
+    total += _total(points.ravel()) + _total(pj.ravel()) + _total(radii)
     if fp[P_GOAL_TASK] != 0.0:
-        total += np.sum(goal_pos)
+        total += _total(goal_pos)
     return OK if math.isfinite(total) else BAD_STATE
+
+
+@jit(inline="always")
+def _total(v):
+    """The sum of a 1-D array (NaN or inf anywhere: not finite)."""
+    s = 0.0
+    for i in range(v.shape[0]):
+        s += v[i]
+    return s
 
 
 @jit
@@ -277,7 +288,7 @@ def _check_table(tp, tj, th, c, n):
     :data:`BAD_STATE`."""
     if tp.shape[0] != c or tp.shape[1] != 3 or tj.shape[0] != c or tj.shape[1] != 3:
         return BAD_STATE
-    if tj.shape[2] != n or not math.isfinite(th + np.sum(tp) + np.sum(tj)):
+    if tj.shape[2] != n or not math.isfinite(th + _total(tp.ravel()) + _total(tj.ravel())):
         return BAD_STATE
     return OK
 
@@ -447,7 +458,7 @@ def _check_answer(x, A, b, r, tol):
     nx = A.shape[1]
     if x.shape[0] == 0:
         return NO_ANSWER, math.inf
-    if x.shape[0] != nx or not math.isfinite(np.sum(x)):
+    if x.shape[0] != nx or not math.isfinite(_total(x)):
         return NON_FINITE, math.inf
     viol = 0.0
     for i in range(A.shape[0]):
@@ -555,7 +566,12 @@ def finish_step(x, found, flat, fp, ib, q_ref, q_nom, J, v_new, q_safe):
         f_x = math.nan
     for f in range(n_fam):
         lo, hi = spans[f, 0], spans[f, 1]
-        slack[f] = np.max(x[lo:hi]) if code == SOLVED and lo >= 0 else 0.0
+        m = 0.0
+        if code == SOLVED and lo >= 0:
+            m = x[lo]
+            for i in range(lo + 1, hi):
+                m = x[i] if x[i] > m else m
+        slack[f] = m
     dq = r[:n]  # the scratch again
     c2 = 0.0
     for i in range(n):

@@ -69,7 +69,6 @@ __all__ = ["FilterReport", "SafetyFilter"]
 
 _min_reduce = np.minimum.reduce
 _NO_X = np.zeros(0)  # finish_step's x when the solver returned none
-_NO_TABLE = (np.zeros((0, 3)), None, 0.0)  # the build kernel's table fields without table rows
 _STANDARD = {
     "obstacle": ObstacleBarrier,
     "joint_limits": JointLimitBarrier,
@@ -172,7 +171,10 @@ class SafetyFilter:
         self.backend = make_backend(cfg.solver, cfg.solver_options)
         self.kernels = K.kernels()
         n_fam = len(self.barriers) - (0 if cfg.goal_task else 1)
-        self._fp = np.zeros(K.fp_offsets(self.n)[-1] + n_fam)  # the kernels' floats
+        self._offsets = K.fp_offsets(self.n)  # of fp's arrays
+        # the build kernel's table fields without table rows
+        self._no_table = (np.zeros((0, 3)), np.zeros((0, 3, self.n)), 0.0)
+        self._fp = np.zeros(self._offsets[-1] + n_fam)  # the kernels' floats
         self._assembler: QPAssembler | None = None
         self._packed: tuple | None = None  # (assembler, standard rows, DAQP backend, ib, gains)
         self.reset()
@@ -272,14 +274,14 @@ class SafetyFilter:
     def _step(self, state, q_nom: np.ndarray, t_start: float) -> np.ndarray:
         """:meth:`step` (raises :class:`_NeedsConversion` before changing anything if an array
         does not match the kernels' signatures)."""
-        tp, tj, th = _NO_TABLE if "table" not in self.barriers else self._table_fields(state)
+        tp, tj, th = self._no_table if "table" not in self.barriers else self._table_fields(state)
         points = getattr(state, "points", None)
         if type(points) is not np.ndarray or points.ndim != 2 or type(tp) is not np.ndarray:
             raise _NeedsConversion
-        asm, std, daqp, ib = self._pack(points.shape[0], tp.shape[0])
+        asm, std, daqp, ib = self._pack(points.shape[0], tp.shape[0])[:4]
         fp, adm, n = self._fp, self.admittance, self.n
         if adm.schedule is not None:
-            o_M, o_D = K.fp_offsets(n)[1:3]
+            o_M, o_D = self._offsets[1:3]
             fp[o_M : o_M + 6], fp[o_D : o_D + 6] = adm.gains(state.t)
         if self._qdd_dt is not None:  # else constant: written once
             asm.set_bounds(*self.bounds())
@@ -289,8 +291,8 @@ class SafetyFilter:
             code = self.kernels[0](
                 state.t, state.dt, q_nom, state.q, state.p, state.J, points,
                 state.point_jacobians, state.point_radii, state.obstacle_pos, state.obstacle_vel,
-                state.goal_pos, state.wrench, adm.v_a, tp, tj if tj is not None else _no_tj(n),
-                th, asm._flat, fp, ib, _NO_X if daqp is None else daqp._dflat, q_ref, v_new,
+                state.goal_pos, state.wrench, adm.v_a, tp, tj, th, asm._flat, fp, ib,
+                _NO_X if daqp is None else daqp._dflat, q_ref, v_new,
             )  # fmt: skip
         except TypeError:  # no compiled signature matched: nothing ran
             raise _NeedsConversion from None
@@ -310,20 +312,18 @@ class SafetyFilter:
             code = self.kernels[1](
                 x, found, asm._flat, fp, ib, q_ref, q_nom, state.J, v_new, q_safe
             )
-        out = fp[: K.N_SCALARS].tolist()
+        out = fp[: K.N_OUTPUTS].tolist()
         if summary is None:
             summary = self._summary(state, out, T_before)
         status = _STATUS[code] or solver_status
         return self._commit(q_nom, q_ref, q_safe, v_new, status, summary, out, t_start)
 
-    def _pack(self, k: int, c: int):
-        """``(assembler, standard rows, DAQP backend or None, ib)`` for ``k`` obstacle points and
-        ``c`` table rows; the assembler made again when they change, the rest when it, the
-        barriers' classes, the backend or the gains change."""
-        packed = self._packed
+    def _pack(self, k: int, c: int) -> tuple:
+        """``(assembler, standard rows, DAQP backend or None, ib, ...)`` for ``k`` obstacle
+        points and ``c`` table rows: the assembler made again when they change, the rest when
+        it, a barrier object, the backend or the admittance's gain arrays change (by identity)."""
         asm = self._assembler
-        L = None if asm is None else asm.layout
-        if L is None or L.obstacle.stop - L.obstacle.start != k or self._n_table != c:
+        if asm is None or asm.layout.obstacle.stop != k or self._n_table != c:
             hard = {name: math.isinf(w) for name, w in self._slack_weights.items()}
             cfg = self.config
             L = QPLayout.build(
@@ -331,19 +331,22 @@ class SafetyFilter:
             )
             asm = self._assembler = QPAssembler(L, self._slack_weights)
             self._n_table = c
-            packed = None
-        std = all(type(b) is _STANDARD.get(name) for name, b in self.barriers.items())
-        if packed is None or any(
-            a is not b for a, b in zip(packed[4], self._key(asm, std), strict=True)
+        p, adm, backend = self._packed, self.admittance, self.backend
+        barriers = tuple(self.barriers.values())
+        if (
+            p is None
+            or p[0] is not asm
+            or p[4] != barriers  # barrier objects: compared by identity
+            or p[5] is not backend
+            or p[6] is not getattr(backend, "_inner", None)
+            or p[7] is not adm.M
+            or p[8] is not adm.D
         ):
-            packed = self._pack_buffers(asm, std)
-            packed = self._packed = (*packed, self._key(asm, std))
-        return packed[:4]
-
-    def _key(self, asm: QPAssembler, std: bool) -> tuple:
-        """What the packed buffers depend on besides the config (compared by identity)."""
-        adm, backend = self.admittance, self.backend
-        return (asm, std, backend, getattr(backend, "_inner", None), adm.M, adm.D)
+            std = all(type(b) is _STANDARD.get(name) for name, b in self.barriers.items())
+            p = self._pack_buffers(asm, std)  # may make the backend's inner solver
+            inner = getattr(backend, "_inner", None)
+            p = self._packed = (*p, barriers, backend, inner, adm.M, adm.D)
+        return p
 
     _n_table = 0
 
@@ -363,7 +366,7 @@ class SafetyFilter:
         values["slack_weight_sum"] = asm.slack_weight_sum
         if std:  # the standard barriers' parameters, for their rows
             values.update(self._barrier_params())
-        fp[: len(K.FP_PARAMS)] = [values.get(name, math.nan) for name in K.FP_PARAMS]
+        fp[K.P_DT : K.P_DT + len(K.FP_PARAMS)] = [values.get(n, math.nan) for n in K.FP_PARAMS]
         o_M, o_D = K.fp_offsets(n)[1:3]
         fp[o_M : o_M + 6], fp[o_D : o_D + 6] = self.admittance.M, self.admittance.D
         return asm, std, daqp, K.pack_layout(asm, self._n_table, std, daqp)
@@ -460,11 +463,8 @@ class SafetyFilter:
             self.n_qp_failures += 1
         energy = self.tank.energy = out[K.O_T]
         adm.v_a = v_new
-        _, _, _, _, _, o_frep, _, _, o_ftank, o_slack = K.fp_offsets(self.n)
-        if out[K.O_REPULSION] != 0.0:
-            adm.F_rep = fp[o_frep : o_frep + 3].copy()
-        elif adm.F_rep.any():
-            adm.F_rep = np.zeros(3)
+        _, _, _, _, _, o_frep, _, _, o_ftank, o_slack = self._offsets
+        adm.F_rep = fp[o_frep : o_frep + 3].copy()  # 0 without repulsion
         self._q_dot_prev = q_safe
         correction = out[K.O_CORRECTION]
         report = self.last_report = FilterReport(
@@ -561,17 +561,6 @@ class SafetyFilter:
 
 class _NeedsConversion(Exception):
     """The record's arrays do not match the kernels' signatures (raised before any change)."""
-
-
-_NO_TJ: dict[int, np.ndarray] = {}
-
-
-def _no_tj(n: int) -> np.ndarray:
-    """The build kernel's table Jacobians without table rows, (0, 3, n)."""
-    tj = _NO_TJ.get(n)
-    if tj is None:
-        tj = _NO_TJ[n] = np.zeros((0, 3, n))
-    return tj
 
 
 def _as_float64(state) -> RobotState:
