@@ -606,68 +606,75 @@ def _daqp_inputs(G, h, lb, ub, mode, Gs, bu, bl, P, P_last):
     differs bit for bit from the last ``P`` passed (``P_last[:n * n]``, then overwritten by this
     one; ``P_last[n * n]``: 1.0 if it is diagonal) or is not diagonal, :data:`DAQP_NEW_BL` an
     entry of ``bl`` changed (bit for bit)."""
-    m, n = G.shape
-    flags = 0
+    n = G.shape[1]
     bits = bl.view(np.int64)  # compared bit for bit: 0.0 and -0.0 differ, a NaN is itself
+    flags = 0
     for j in range(n):
-        u = ub[j]
-        bu[j] = u if u <= 1e30 else 1e30
-        v = lb[j]
+        bu[j] = ub[j] if ub[j] <= 1e30 else 1e30
         old = bits[j]
-        bl[j] = v if v >= -1e30 else -1e30
+        bl[j] = lb[j] if lb[j] >= -1e30 else -1e30
         if bits[j] != old:
             flags |= DAQP_NEW_BL
+    return flags | _daqp_hessian(P, P_last, n) | _daqp_rows(G, h, mode, Gs, bu, bl, bits)
+
+
+@jit
+def _daqp_hessian(P, P_last, n):
+    """:data:`DAQP_NEW_H` if ``P`` differs bit for bit from ``P_last[:n * n]`` (then copied
+    there, with ``P_last[n * n] = 1.0`` if it is diagonal) or is not diagonal, else 0."""
     if P.shape[0] != n or P.shape[1] != n or P_last.shape[0] != n * n + 1:
-        flags |= DAQP_NEW_H  # DAQP's update decides (P_last unused)
-    else:
-        new_bits = P.reshape(n * n).view(np.int64)
-        last_bits = P_last.view(np.int64)
-        diff = 0
-        for i in range(n * n):  # no early exit: vectorised, faster when P is the same
-            diff |= new_bits[i] ^ last_bits[i]
-        if diff != 0:  # a new P: passed; kept with whether it is diagonal
-            flags |= DAQP_NEW_H
-            for i in range(n * n):
-                last_bits[i] = new_bits[i]
-            diagonal = 1.0
-            for i in range(n):
-                for j in range(n):
-                    if i != j and P[i, j] != 0.0:
-                        diagonal = 0.0
-            P_last[n * n] = diagonal
-        elif P_last[n * n] != 1.0:  # the same P, not diagonal: DAQP's factor is passed anyway
-            flags |= DAQP_NEW_H
-    scaled = False
+        return DAQP_NEW_H  # DAQP's update decides (P_last unused)
+    new_bits = P.reshape(n * n).view(np.int64)
+    last_bits = P_last.view(np.int64)
+    diff = 0
+    for i in range(n * n):  # no early exit: vectorised, faster when P is the same
+        diff |= new_bits[i] ^ last_bits[i]
+    if diff == 0:  # the same P: DAQP's factor is passed anyway if it is not diagonal
+        return 0 if P_last[n * n] == 1.0 else DAQP_NEW_H
+    for i in range(n * n):
+        last_bits[i] = new_bits[i]
+    diagonal = 1.0
+    for i in range(n):
+        for j in range(n):
+            if i != j and P[i, j] != 0.0:
+                diagonal = 0.0
+    P_last[n * n] = diagonal
+    return DAQP_NEW_H
+
+
+@jit
+def _daqp_rows(G, h, mode, Gs, bu, bl, bits):
+    """The rows' part of :func:`_daqp_inputs`: ``bu[n:]``, ``bl[n:]`` and the scaled rows;
+    returns :data:`DAQP_SCALED` (a row was scaled) and :data:`DAQP_NEW_BL` flags."""
+    m, n = G.shape
+    flags = 0
     for i in range(m):
         hi = h[i]
+        s = 0.0
         if mode[i] != 0:
-            s = 0.0
             for j in range(n):
                 s += G[i, j] * G[i, j]
             s = math.sqrt(s)
-            if mode[i] == 1 or (not 1e-3 <= s <= 1e3 and s > 0.0):
-                if not scaled:
-                    for ii in range(m):
-                        for j in range(n):
-                            Gs[ii, j] = G[ii, j]
-                    scaled = True
-                if mode[i] == 1:  # as _row_norms and a division
-                    if s < 1e-150:
-                        s = 1e-150
-                    for j in range(n):
-                        Gs[i, j] = G[i, j] / s
-                    hi = hi / s
-                else:  # DaqpBackend's single row: times 1 / norm, the capped h divided
-                    inv = 1.0 / s
-                    for j in range(n):
-                        Gs[i, j] = G[i, j] * inv
-                    hi = (hi if hi <= 1e30 else 1e30) / s
+        if mode[i] == 1 or (mode[i] == 2 and not 1e-3 <= s <= 1e3 and s > 0.0):
+            if not flags & DAQP_SCALED:
+                Gs[:, :] = G
+                flags |= DAQP_SCALED
+            if mode[i] == 1:  # as _row_norms and a division
+                s = max(s, 1e-150)
+                for j in range(n):
+                    Gs[i, j] = G[i, j] / s
+                hi = hi / s
+            else:  # DaqpBackend's single row: times 1 / norm, the capped h divided
+                inv = 1.0 / s
+                for j in range(n):
+                    Gs[i, j] = G[i, j] * inv
+                hi = (hi if hi <= 1e30 else 1e30) / s
         bu[n + i] = hi if hi <= 1e30 else 1e30
         old = bits[n + i]
         bl[n + i] = -1e30
         if bits[n + i] != old:
             flags |= DAQP_NEW_BL
-    return flags | (DAQP_SCALED if scaled else 0)
+    return flags
 
 
 @jit
@@ -687,25 +694,10 @@ def _piqp_reduce(P, q, G, h, lb, ub, slack_col, Pr, qr, Gr, hr, lbr, ubr, cols, 
     mr = 0
     for i in range(m):
         c = slack_col[i]
-        mb = 0.0
-        for j in range(n):
-            g = G[i, j]
-            if j == c or g == 0.0:
-                continue
-            mb += g * ub[j] if g > 0.0 else g * lb[j]
-        implied = mb <= h[i]
+        implied = _implied(G, h, lb, ub, i, c)
         if implied and c >= 0:  # its slack must be a pure slack to go with it
-            pure = q[c] == 0.0 and lb[c] <= 0.0 <= ub[c]
-            for j in range(n):
-                if j != c and (P[c, j] != 0.0 or P[j, c] != 0.0):
-                    pure = False
-            for ii in range(m):
-                if ii != i and G[ii, c] != 0.0:
-                    pure = False
-            if pure:
-                drop_col[c] = True
-            else:
-                implied = False
+            implied = _pure_slack(P, q, G, lb, ub, i, c)
+            drop_col[c] = implied
         if not implied:
             rows[mr] = i
             mr += 1
@@ -726,6 +718,32 @@ def _piqp_reduce(P, q, G, h, lb, ub, slack_col, Pr, qr, Gr, hr, lbr, ubr, cols, 
     for ii in range(mr):
         hr[ii] = h[rows[ii]]
     return nr, mr
+
+
+@jit
+def _implied(G, h, lb, ub, i, c):
+    """Row ``i`` holds over the whole box (its slack column ``c`` left out)."""
+    mb = 0.0
+    for j in range(G.shape[1]):
+        g = G[i, j]
+        if j != c and g != 0.0:
+            mb += g * ub[j] if g > 0.0 else g * lb[j]
+    return mb <= h[i]
+
+
+@jit
+def _pure_slack(P, q, G, lb, ub, i, c):
+    """Column ``c`` is a pure slack of row ``i``: only in that row, in ``P`` only on the
+    diagonal, ``q_c = 0``, ``lb_c <= 0 <= ub_c``."""
+    if not (q[c] == 0.0 and lb[c] <= 0.0 <= ub[c]):
+        return False
+    for j in range(G.shape[1]):
+        if j != c and (P[c, j] != 0.0 or P[j, c] != 0.0):
+            return False
+    for ii in range(G.shape[0]):
+        if ii != i and G[ii, c] != 0.0:
+            return False
+    return True
 
 
 @jit

@@ -94,21 +94,17 @@ def admittance_step(v_a, M, D, dt, F_e, F_rep, rep, v_new):
 
 
 @jit
-def _inverse_apply(J, v, threshold, out):
-    """``out = J^-1 v`` if ``J`` (n, n) is invertible with ``||J^-1||_F <= 1 / threshold``
-    (then ``s_min >= threshold``: no damping, ``J^+ = J^-1``); False otherwise. LU with partial
-    pivoting, as LAPACK's ``dgesv``."""
+def _lu_inverse(J, Ji):
+    """``Ji = J^-1`` (n, n) by LU with partial pivoting, as LAPACK's ``dgesv``; False if a
+    pivot is 0 (singular)."""
     n = J.shape[0]
     LU = J.copy()
-    Ji = np.eye(n)
     for c in range(n):  # eliminate column c, pivot = largest |entry| at or below the diagonal
         piv = c
-        big = abs(LU[c, c])
         for i in range(c + 1, n):
-            if abs(LU[i, c]) > big:
-                big = abs(LU[i, c])
+            if abs(LU[i, c]) > abs(LU[piv, c]):
                 piv = i
-        if big == 0.0:
+        if LU[piv, c] == 0.0:
             return False
         if piv != c:
             for j in range(n):
@@ -128,6 +124,17 @@ def _inverse_apply(J, v, threshold, out):
             for m in range(i + 1, n):
                 s -= LU[i, m] * Ji[m, j]
             Ji[i, j] = s / LU[i, i]
+    return True
+
+
+@jit
+def _inverse_apply(J, v, threshold, out):
+    """``out = J^-1 v`` if ``J`` (n, n) is invertible with ``||J^-1||_F <= 1 / threshold``
+    (then ``s_min >= threshold``: no damping, ``J^+ = J^-1``); False otherwise."""
+    n = J.shape[0]
+    Ji = np.eye(n)
+    if not _lu_inverse(J, Ji):
+        return False
     f2 = 0.0
     for i in range(n):
         for j in range(n):

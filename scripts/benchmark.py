@@ -43,6 +43,8 @@ from typing import Any
 
 import numpy as np
 
+from filters.recording import SCENARIOS, Recording, record  # shared with the tests
+
 #: Solvers compared; the own-API backends are those of filters.qp_backends.
 QPSOLVERS = ("piqp", "daqp", "quadprog", "proxqp", "osqp", "clarabel")
 OWN_API = ("daqp", "daqp-soft", "piqp", "proxqp")
@@ -117,82 +119,6 @@ def _stats(t: list[float] | np.ndarray, block: int = 250) -> dict[str, float]:
         "p99_quiet_us": float(min(np.percentile(c, 99) for c in chunks)),
         "mean_us": float(a.mean()),
     }
-
-
-# ------------------------------------------------------------------------------------------
-# 1. recording
-# ------------------------------------------------------------------------------------------
-@dataclasses.dataclass
-class Recording:
-    """States, nominal commands and QPs of one scripted run (``config``: its filter config)."""
-
-    scenario: str
-    config: Any
-    states: list
-    q_nominal: list
-    problems: list  # (P, q, G, h, lb, ub) copies
-
-
-def _scene(name: str):
-    """``(env, FilterConfig, policy or None)`` of a benchmark scenario."""
-    import gymnasium as gym
-
-    from agents import paper
-    from agents.policies import make_policy
-    from filters import FilterConfig
-
-    if name == "free_motion":
-        env = gym.make("CollabUR10e-v0", scenario="default", max_episode_steps=10**9)
-        u = env.unwrapped
-        cfg = FilterConfig(dt=u.dt, qd_max=tuple(u.qd_max))
-        return env, cfg, make_policy("goal_p", env)
-    exp = {
-        "obstacle_pass": "obstacle",
-        "human_interaction": "guided",
-        "tank_at_floor": "passivity",
-    }[name]
-    env = gym.make("CollabUR10e-v0", scenario=paper.scenario_for(exp), max_episode_steps=10**9)
-    u = env.unwrapped
-    return env, paper.filter_config(exp, u.dt, u.qd_max), None
-
-
-SCENARIOS = ("free_motion", "obstacle_pass", "human_interaction", "tank_at_floor")
-
-
-def record(name: str, steps: int, total: int = 4500, seed: int = 0) -> Recording:
-    """Run scenario ``name`` closed loop for ``total`` steps (env + filter, quadprog through
-    qpsolvers) and keep ``steps`` of them, evenly spaced: states, nominal commands and QPs (the
-    paper runs are 9-10 s, 4500-5000 steps; the operator, the obstacle pass and the tank at its
-    floor come at different times)."""
-    from filters import SafetyFilter
-
-    env, cfg, policy = _scene(name)
-    u = env.unwrapped
-    flt = SafetyFilter(cfg.replace(solver="qpsolvers:quadprog"))
-    stride = max(1, total // steps)
-    obs, _ = env.reset(seed=seed)
-    qd_max = np.asarray(u.qd_max)
-    rec = Recording(name, cfg, [], [], [])
-    for k in range(stride * steps):
-        s = u.robot_state()
-        a = np.zeros(6) if policy is None else np.asarray(policy.act(obs), dtype=float)
-        q_nom = np.clip(a, -1, 1) * qd_max
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            q_safe = flt.step(s, q_nom)
-        if k % stride == 0:
-            p = flt._assembler.problem
-            rec.states.append(s.copy())
-            rec.q_nominal.append(q_nom)
-            rec.problems.append(
-                tuple(np.array(v, copy=True) for v in (p.P, p.q, p.G, p.h, p.lb, p.ub))
-            )
-        obs, _, term, trunc, _ = env.step(q_safe / qd_max)
-        if term or trunc:
-            obs, _ = env.reset(seed=seed + k + 1)
-            flt.reset()
-    env.close()
-    return rec
 
 
 # ------------------------------------------------------------------------------------------
@@ -320,11 +246,61 @@ def solve_alone(recs: list[Recording], variants: list[tuple[str, str, dict]]) ->
 # ------------------------------------------------------------------------------------------
 # 2. environment throughput
 # ------------------------------------------------------------------------------------------
-def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
-    import gymnasium as gym
+def _mj_step_runner(steps: int):
+    """``run() -> seconds per bare mj_step`` of the environment's model."""
     import mujoco
 
     import envs
+
+    model = mujoco.MjModel.from_xml_path(envs.DEFAULT_XML)
+    data = mujoco.MjData(model)
+    data.qpos[:] = envs.scenarios.Q_START
+    mujoco.mj_forward(model, data)
+
+    def mj():
+        t0 = _pc()
+        for _ in range(steps):
+            mujoco.mj_step(model, data)
+        return (_pc() - t0) / steps
+
+    return mj
+
+
+def _step_parts(filt_env, actions, seed: int) -> dict[str, float]:
+    """Where the filtered step goes: each part timed inside the wrapper's step (wall clock)."""
+    parts: dict[str, float] = {}
+
+    def timed(obj, name, key):
+        fn = getattr(obj, name)
+
+        def wrapper(*a, **k):
+            t0 = _pc()
+            r = fn(*a, **k)
+            parts[key] = parts.get(key, 0.0) + _pc() - t0
+            return r
+
+        setattr(obj, name, wrapper)
+
+    timed(filt_env.filter, "step", "filter.step")
+    timed(filt_env.env, "step", "env.step (gym.make stack)")
+    timed(filt_env.env.unwrapped, "robot_state", "env.robot_state()")
+    timed(filt_env.filter, "evaluate", "filter.evaluate (the new state, for info)")
+    filt_env.reset(seed=seed)
+    n_parts = len(actions)
+    t0 = _pc()
+    for a in actions:
+        filt_env.step(a)
+    whole = (_pc() - t0) / n_parts
+    out_parts = {k: v / n_parts * 1e6 for k, v in parts.items()}
+    out_parts["rest of the wrapper"] = whole * 1e6 - sum(out_parts.values())
+    out_parts["whole filtered step"] = whole * 1e6
+    return out_parts
+
+
+def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
+    import gymnasium as gym
+
+    import envs  # noqa: F401  (registers CollabUR10e-v0)
     from filters import FilterConfig, TankCBFSafetyFilter
 
     def make_raw():
@@ -367,17 +343,7 @@ def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
 
         return run, venv
 
-    model = mujoco.MjModel.from_xml_path(envs.DEFAULT_XML)
-    data = mujoco.MjData(model)
-    data.qpos[:] = envs.scenarios.Q_START
-    mujoco.mj_forward(model, data)
-
-    def mj():
-        t0 = _pc()
-        for _ in range(steps):
-            mujoco.mj_step(model, data)
-        return (_pc() - t0) / steps
-
+    mj = _mj_step_runner(steps)
     raw_env, filt_env, piqp_env = make_raw(), make_filtered()(), make_filtered("piqp")()
     vec_run, venv = vec_runner(4)
     variants = {
@@ -391,33 +357,7 @@ def env_throughput(steps: int, blocks: int, seed: int = 0) -> dict[str, Any]:
     for _ in range(blocks):
         for k, fn in variants.items():
             times[k].append(fn())
-    # where the filtered step goes: each part timed inside the wrapper's step (wall clock)
-    parts: dict[str, float] = {}
-
-    def timed(obj, name, key):
-        fn = getattr(obj, name)
-
-        def wrapper(*a, **k):
-            t0 = _pc()
-            r = fn(*a, **k)
-            parts[key] = parts.get(key, 0.0) + _pc() - t0
-            return r
-
-        setattr(obj, name, wrapper)
-
-    timed(filt_env.filter, "step", "filter.step")
-    timed(filt_env.env, "step", "env.step (gym.make stack)")
-    timed(filt_env.env.unwrapped, "robot_state", "env.robot_state()")
-    timed(filt_env.filter, "evaluate", "filter.evaluate (the new state, for info)")
-    filt_env.reset(seed=seed)
-    n_parts = min(steps, 2000)
-    t0 = _pc()
-    for a in actions[:n_parts]:
-        filt_env.step(a)
-    whole = (_pc() - t0) / n_parts
-    out_parts = {k: v / n_parts * 1e6 for k, v in parts.items()}
-    out_parts["rest of the wrapper"] = whole * 1e6 - sum(out_parts.values())
-    out_parts["whole filtered step"] = whole * 1e6
+    out_parts = _step_parts(filt_env, actions[: min(steps, 2000)], seed)
     for e in (raw_env, filt_env, piqp_env, venv):
         e.close()
     out = {}

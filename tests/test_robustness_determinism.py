@@ -26,7 +26,7 @@ print(trajectory_digest({seed}))
 """
 
 
-def test_case16_same_seed_same_actions_bit_identical_also_in_a_fresh_process():
+def test_same_seed_same_actions_bit_identical_also_in_a_fresh_process():
     a = trajectory_digest(11)
     assert a == trajectory_digest(11)
     tests = str(__import__("pathlib").Path(__file__).parent)
@@ -41,7 +41,7 @@ def test_case16_same_seed_same_actions_bit_identical_also_in_a_fresh_process():
     assert trajectory_digest(12) != a
 
 
-def test_case17_no_leakage_across_reset():
+def test_no_leakage_across_reset():
     """Episode A, reset, episode B = a fresh environment running B, bit for bit."""
     env = make_filtered("default", env_kwargs=ENV_KW)
     trajectory(env, seed=3, steps=400)  # A (operator, noise, clipping, tank use)
@@ -74,7 +74,7 @@ CLONE = {"pickle": lambda env: pickle.loads(pickle.dumps(env)), "deepcopy": copy
 
 @pytest.mark.parametrize("filtered", [False, True], ids=["raw", "filtered"])
 @pytest.mark.parametrize("how", ["pickle", "deepcopy"])
-def test_case19_pickle_and_deepcopy_continue_the_same_trajectory(how, filtered):
+def test_pickle_and_deepcopy_continue_the_same_trajectory(how, filtered):
     """Cloned mid-episode (the operator holding the tool, F/T noise and dropout on, actions
     clipped), inside gym.make's wrappers: the clone's observations, rewards, ends and infos (tank,
     filter outputs) are bit-identical to the original's; the time limit's count and the seeds
@@ -108,7 +108,7 @@ def test_case19_pickle_and_deepcopy_continue_the_same_trajectory(how, filtered):
 
 
 @pytest.mark.parametrize("how", ["pickle", "deepcopy"])
-def test_case19_a_clone_of_an_env_never_reset_needs_reset(how):
+def test_a_clone_of_an_env_never_reset_needs_reset(how):
     for env in (_make_env(False, 100), _make_env(True, 100)):
         clone = CLONE[how](env)
         with pytest.raises(gym.error.ResetNeeded):
@@ -123,7 +123,7 @@ def _factory():
 
 @pytest.mark.filterwarnings("ignore")
 @pytest.mark.parametrize("vector_cls", [gym.vector.SyncVectorEnv, gym.vector.AsyncVectorEnv])
-def test_case19_vector_envs_with_autoreset(vector_cls):
+def test_vector_envs_with_autoreset_are_deterministic(vector_cls):
     venv = vector_cls([_factory] * 4)
     try:
         venv.reset(seed=0)
@@ -140,7 +140,7 @@ def test_case19_vector_envs_with_autoreset(vector_cls):
 
 
 @pytest.mark.slow
-def test_case18_short_soak():
+def test_a_short_soak_keeps_every_safety_property():
     from scripts.soak import passed, run_soak
 
     r = run_soak(30_000, seed=1, warmup=10_000)
