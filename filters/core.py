@@ -140,7 +140,7 @@ class SafetyFilter:
             cfg.M, cfg.D, cfg.K_rep, cfg.D_star, cfg.gain_schedule, cfg.dls_threshold,
             cfg.dls_damping,
         )  # fmt: skip
-        self.barriers = {
+        self.barriers: dict[str, Any] = {
             # the barrier keeps D_min + D_margin; violations are counted at D_min
             "obstacle": ObstacleBarrier(cfg.xi_s, cfg.D_min + cfg.D_margin, cfg.alpha_obstacle),
             # likewise the joint limits' keeps q_margin inside [q_min, q_max] (outside_limits)
@@ -330,7 +330,7 @@ class SafetyFilter:
                 self.n, k, goal=cfg.goal_task, passivity=cfg.use_tank, hard=hard, table=c
             )
             asm = self._assembler = QPAssembler(L, self._slack_weights)
-            self._n_table = c
+            self._n_table, self._slack_names = c, asm.slack_names
         p, adm, backend = self._packed, self.admittance, self.backend
         barriers = tuple(self.barriers.values())
         if (
@@ -349,6 +349,7 @@ class SafetyFilter:
         return p
 
     _n_table = 0
+    _slack_names: tuple[str, ...] = ()
 
     def _pack_buffers(self, asm: QPAssembler, std: bool) -> tuple:
         """The kernels' ``ib`` and the parameters in ``fp`` for the assembler ``asm``; with the
@@ -469,7 +470,7 @@ class SafetyFilter:
         correction = out[K.O_CORRECTION]
         report = self.last_report = FilterReport(
             q_nom, q_ref, q_safe, v_new, energy, summary.T, out[K.O_FLOW],
-            dict(zip(self._assembler.slack_names, fp[o_slack:].tolist(), strict=True)),
+            dict(zip(self._slack_names, fp[o_slack:].tolist(), strict=True)),
             status, fallback, out[K.O_MAX_RESIDUAL], out[K.O_OBJECTIVE], out[K.O_W], correction,
             correction > cfg.intervention_tol, out[K.O_PASSIVE] != 0.0,
             fp[o_ftank : o_ftank + 6].copy(), out[K.O_DROPOUT] != 0.0, summary,

@@ -212,7 +212,7 @@ class QPAssembler:
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["layout"], state["_slack_weight_map"])
+        QPAssembler.__init__(self, state["layout"], state["_slack_weight_map"])
         for k in ("P", "q", "_A", "_b", "lb", "ub"):
             getattr(self, k)[...] = state[k]
 

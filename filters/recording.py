@@ -37,7 +37,7 @@ def _scene(name: str):
 
     if name == "free_motion":
         env = gym.make("CollabUR10e-v0", scenario="default", max_episode_steps=10**9)
-        u = env.unwrapped
+        u: Any = env.unwrapped
         cfg = FilterConfig(dt=u.dt, qd_max=tuple(u.qd_max))
         return env, cfg, make_policy("goal_p", env)
     exp = {
@@ -61,7 +61,7 @@ def record(name: str, steps: int, total: int = 4500, seed: int = 0) -> Recording
     from filters import SafetyFilter
 
     env, cfg, policy = _scene(name)
-    u = env.unwrapped
+    u: Any = env.unwrapped
     flt = SafetyFilter(cfg.replace(solver="qpsolvers:quadprog"))
     stride = max(1, total // steps)
     obs, _ = env.reset(seed=seed)
@@ -75,7 +75,7 @@ def record(name: str, steps: int, total: int = 4500, seed: int = 0) -> Recording
             warnings.simplefilter("ignore")
             q_safe = flt.step(s, q_nom)
         if k % stride == 0:
-            p = flt._assembler.problem
+            p: Any = flt.last_problem  # a copy (its arrays copied again below)
             rec.states.append(s.copy())
             rec.q_nominal.append(q_nom)
             rec.problems.append(

@@ -96,7 +96,7 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self, config=config, include_tank_in_obs=include_tank_in_obs, timing=timing
         )
         gym.Wrapper.__init__(self, env)
-        base = env.unwrapped
+        base: Any = env.unwrapped
         if not callable(getattr(base, "robot_state", None)) or not hasattr(base, "qd_max"):
             raise TypeError(
                 f"{type(base).__name__} provides no robot_state() and qd_max: "
@@ -142,7 +142,7 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 high=np.append(obs_space.high, config.T_max).astype(obs_space.dtype),
                 dtype=obs_space.dtype,
             )
-        self._state = None
+        self._state: Any = None
         self._n_clipped = 0
         self._base = env.unwrapped  # robot_state() without the wrapper chain's lookups
         # table rows read the record's table points, which the environment computes on request
