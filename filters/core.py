@@ -84,24 +84,6 @@ _STATUS = {
     K.SOLVER_STATUS: None,
     K.SUBOPTIMAL: "suboptimal",
 }
-#: fp's parameters read from the config (the rest from the barriers and the assembler)
-_CONFIG_PARAMS = (
-    "dt",
-    "K_rep",
-    "D_star",
-    "dls_threshold",
-    "dls_damping",
-    "kappa",
-    "W_max",
-    "eps",
-    "T_max",
-    "goal_task",
-    "use_tank",
-    "anti_windup",
-    "wrench_stale_steps",
-    "residual_tol",
-    "xi_p",
-)
 _STATE_FIELDS = (
     "q",
     "p",
@@ -307,8 +289,8 @@ class SafetyFilter:
             code = self.kernels[1](
                 x, found, asm._flat, fp, ib, q_ref, q_nom, state.J, v_new, q_safe
             )
-        except TypeError:  # an answer of another dtype or layout
-            x = np.ascontiguousarray(x, dtype=float)
+        except TypeError:  # an answer of another dtype or layout, or read-only: a copy
+            x = np.array(x, dtype=float)
             code = self.kernels[1](
                 x, found, asm._flat, fp, ib, q_ref, q_nom, state.J, v_new, q_safe
             )
@@ -363,11 +345,14 @@ class SafetyFilter:
         if std and type(backend) is FilterQPBackend and self._qdd_dt is None:
             inner = backend.inner_for(asm.problem)
             daqp = inner if type(inner) is DaqpBackend else None
-        values = {n: float(getattr(cfg, n)) for n in K.FP_PARAMS if n in _CONFIG_PARAMS}
+        # the config's values (None: no such field), the barriers' own with the standard ones
+        values: dict[str, Any] = {name: getattr(cfg, name, None) for name in K.FP_PARAMS}
         values["slack_weight_sum"] = asm.slack_weight_sum
         if std:  # the standard barriers' parameters, for their rows
             values.update(self._barrier_params())
-        fp[K.P_DT : K.P_DT + len(K.FP_PARAMS)] = [values.get(n, math.nan) for n in K.FP_PARAMS]
+        fp[K.P_DT : K.P_DT + len(K.FP_PARAMS)] = [
+            math.nan if values[name] is None else float(values[name]) for name in K.FP_PARAMS
+        ]
         o_M, o_D = K.fp_offsets(n)[1:3]
         fp[o_M : o_M + 6], fp[o_D : o_D + 6] = self.admittance.M, self.admittance.D
         return asm, std, daqp, K.pack_layout(asm, self._n_table, std, daqp)

@@ -119,9 +119,10 @@ FLAT_FIELDS = ("P", "q", "_A", "_b", "_r", "lb", "ub", "slack_weights")
 class QPAssembler:
     """Preallocated ``P, q, G, h, lb, ub`` and the one ``qpsolvers.Problem`` over them.
 
-    Per step, only values are written (no new matrices): :meth:`set_objective`,
-    the barriers' ``write_rows`` into :meth:`rows` views, :meth:`set_passivity`,
-    :meth:`set_bounds`. ``problem`` is the live object (overwritten next step).
+    Per step, only values are written (no new matrices): the compiled build step writes the
+    objective and the rows (:mod:`filters._kernels`; a user's barrier classes theirs into
+    :meth:`rows` views), :meth:`set_bounds` the bounds. ``problem`` is the live object
+    (overwritten next step).
     """
 
     def __init__(self, layout: QPLayout, slack_weights: Mapping[str, float]):

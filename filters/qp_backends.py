@@ -279,7 +279,7 @@ class DaqpBackend:
             if not idx.size:
                 self._scale_idx = None
         # the rows (when scaled), bupper, blower and the last P: views into one buffer (the
-        # filter's compiled step fills them: SafetyFilter._step_fast, solve_prepared)
+        # filter's compiled step fills them: filters._kernels.build_step, solve_prepared)
         sizes = {"G": m * n, "bupper": n + m, "blower": n + m, "P_last": n * n + 1}
         offsets, end = {}, 0
         for key, size in sizes.items():

@@ -335,6 +335,35 @@ def test_other_array_types_are_converted():
         assert len(BUILD.signatures) == n_sigs
 
 
+@pytest.mark.parametrize("kind", ["read-only", "float32", "strided", "list"])
+def test_an_answer_of_another_type_is_used_as_the_same_answer(kind):
+    """A backend's x read-only, of another dtype or layout: the same command (the finish
+    kernel gets a float64 copy)."""
+    s, q_nom = next(random_states(5, 1))
+    ref = SafetyFilter()
+    u_ref = ref.step(s, q_nom)
+    f = SafetyFilter()
+    solve = f.backend.solve
+
+    def odd_solve(problem):
+        x, status = solve(problem)
+        if kind == "read-only":
+            x = x.copy()
+            x.flags.writeable = False
+        elif kind == "float32":
+            return x.astype(np.float64).astype(np.float32).astype(np.float64)[::1], status
+        elif kind == "strided":
+            x = np.repeat(x, 2)[::2]
+        else:
+            x = x.tolist()
+        return x, status
+
+    f.backend = type("Odd", (), {"solve": staticmethod(odd_solve)})()
+    u = f.step(s, q_nom)
+    assert f.last_report.qp_status == "solved"
+    np.testing.assert_allclose(u, u_ref, rtol=1e-6, atol=1e-7)
+
+
 def test_custom_barrier_class_writes_its_own_rows():
     class MyObstacle(ObstacleBarrier):
         pass
