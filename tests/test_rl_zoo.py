@@ -75,8 +75,10 @@ def test_rl_zoo3_trains_the_safe_id_and_evaluate_loads_it(tmp_path):
     model, config = load_model(run)
     assert config["source"] == "rl_zoo3" and config["algo"] == "sac"
     assert EnvConfig.from_dict(config["env"]).env_kwargs == {"max_episode_steps": 100}
+    # (evaluation runs the registered 10 s episodes: --max-steps keeps this one at 10 steps)
     report = evaluate.main(
         ["--model", str(run), "--episodes", "2", "--no-plot", "--out", str(tmp_path / "eval")]
+        + ["--max-steps", "10"]
     )
     s = report["runs"]["filter_on"]["summary"]
     assert s["length_mean"] == 10 and s["qp_failures_total"] == 0
