@@ -24,14 +24,17 @@ solved on the Lagrangian ``J_r - lambda (J_c - d)`` with ``lambda >= 0``:
 
   With ``normalize_advantage`` (the default) ``A_r`` is standardised and ``A_c`` only centred,
   both over the whole rollout (OmniSafe's ``standardized_rew_adv`` / ``standardized_cost_adv``),
-  so ``lambda`` weighs reward advantages in standard deviations against costs in their own units;
-  the division by ``1 + lambda`` keeps the step size bounded when lambda is large;
+  so ``lambda`` weighs reward advantages in standard deviations against costs in their own units
+  (without it, the Lagrangian's own units); the division by ``1 + lambda`` keeps the step size
+  bounded when lambda is large;
 * **multiplier**: once per rollout, before the networks' update (OmniSafe's ``PPOLag._update``),
   one step of its own optimiser (Adam, as OmniSafe; or plain SGD) on the loss
   ``-lambda (J_c - d)``, i.e. gradient ascent of lambda on ``J_c - d``, then the projection onto
   ``[0, lambda_max]`` (a clamp). ``J_c`` is the mean cost of the last ``cost_window`` finished
   episodes over all envs (OmniSafe's ``Metrics/EpCost`` over ``window_lens``); no update before
-  the first episode has ended.
+  the first episode has ended. Adam's step is at most about ``lambda_lr`` whatever the size of
+  ``J_c - d``, so after ``k`` rollouts lambda is at most about ``k * lambda_lr``: choose
+  ``lambda_lr`` for the number of rollouts of the budget.
 
 Why a separate network for ``V_c`` rather than a cost head on the policy: it is OmniSafe's
 ``ConstraintActorCritic`` (a ``cost_critic`` beside the reward critic, with its own optimiser);
@@ -197,13 +200,14 @@ class CostRolloutBuffer(RolloutBuffer):
 class CostValueNet(nn.Module):
     """``V_c(s)``: an MLP on the flattened observation, ``(batch, *obs_shape) -> (batch, 1)``."""
 
+    optimizer: th.optim.Optimizer  # set by PPOLagrangian
+
     def __init__(
         self, observation_space: spaces.Box, net_arch: list[int], activation_fn: type[nn.Module]
     ) -> None:
         super().__init__()
         layers = create_mlp(get_flattened_obs_dim(observation_space), 1, net_arch, activation_fn)
         self.net = nn.Sequential(nn.Flatten(), *layers)
-        self.optimizer: th.optim.Optimizer | None = None  # set by PPOLagrangian
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         return self.net(obs.float())
@@ -363,7 +367,8 @@ class PPOLagrangian(PPO):
         """SB3's rollout, with each step's costs stored by :meth:`_update_info_buffer` (which
         SB3 calls once per step, with the step's infos, before the buffer's ``add``) and the
         costs' GAE computed on the filled buffer (``V_c`` of all its observations at once: the
-        cost critic does not change during a rollout)."""
+        cost critic does not change during a rollout). So a callback's ``on_rollout_end`` sees
+        the buffer's ``costs`` but not yet its cost values, advantages and returns."""
         if not isinstance(rollout_buffer, CostRolloutBuffer):
             raise TypeError(f"PPOLagrangian needs a CostRolloutBuffer, got {rollout_buffer!r}")
         self._cost_target = rollout_buffer
@@ -374,7 +379,7 @@ class PPOLagrangian(PPO):
         if done:
             with th.no_grad():
                 obs = th.as_tensor(rollout_buffer.observations, device=self.device)
-                values = self.cost_value(obs.reshape(-1, *self.observation_space.shape))
+                values = self.cost_value(obs.reshape(-1, *obs.shape[2:]))
                 last_obs = self.policy.obs_to_tensor(self._last_obs)[0]  # type: ignore[arg-type]
                 last_values = self.cost_value(last_obs)  # type: ignore[arg-type]
             rollout_buffer.compute_cost_returns_and_advantage(

@@ -12,14 +12,19 @@ of any policy the training visits, lambda must stay at 0.
 Why the reward noise: with ``normalize_advantage`` (the default, OmniSafe's standardised reward
 advantage) lambda weighs the reward advantage in units of its standard deviation. Without noise
 that deviation is only the policy's own spread, which shrinks as PPO converges, so lambda* would
-drift upwards without end (measured: lambda 10.8 and still rising after 38,400 steps, the cost at
-0.8); the unit noise keeps it near 1, and lambda* near its value in the problem's units.
+drift upwards without end (measured without the noise, with 64 envs, 4 epochs and a learning
+rate of 1e-2: lambda 10.8 and still rising after 38,400 steps, the cost still at 0.8); the unit
+noise keeps that deviation near 1, and so lambda* near its value in the problem's units.
 
 Tolerance of the settled cost: +-20% of the limit, on the mean over the last quarter of the
-rollouts. Measured with this test's settings on seeds 0-5 (``make_model(LIMIT, seed)`` below,
-learned ``STEPS`` steps with ``EpisodeCosts``): see ``test_the_multiplier_rises_...``'s comment.
-A multiplier that does not act leaves the cost at the unconstrained 4 (16 times the limit), one
-that overshoots drives it towards 0; 20% stays far from both.
+rollouts. Measured with this test's settings on seeds 0-7 (``make_model(LIMIT, seed)`` below,
+learned ``STEPS`` steps with ``EpisodeCosts``; the script was a loop over the seeds printing the
+test's own figures): settled cost 0.218, 0.247, 0.262, 0.241, 0.248, 0.250, 0.258, 0.230
+(-13% to +5%), lambda over that quarter 1.51-1.62, the cost critic's mean estimate within 0.01
+of the settled cost; the loose limit (``make_model(10.0, seed, n_envs=64)``, ``STEPS // 4``)
+ended at costs 3.8-4.7 with lambda 0 throughout. A multiplier that does not act leaves the cost
+near the unconstrained 4 (16 times the limit), one that overshoots drives it towards 0; 20%
+stays far from both. The test takes 4-22 s on the shared 2-core machine, depending on its load.
 """
 
 from __future__ import annotations
