@@ -341,7 +341,7 @@ def test_bad_arguments_are_refused(kwargs, match):
         PPOLagrangian("MlpPolicy", ToyConstrained(), **kwargs)
 
 
-@pytest.mark.slow  # 22 s on the loaded 2-core machine
+@pytest.mark.slow  # 1 s at a load average of 4 on the 2 cores, 22 s at 12
 def test_it_trains_on_the_collaboration_env_without_the_filter():
     # the per-step cost of agents.ActionRepeat (violation steps of the policy step, 0..10), two
     # envs under VecNormalize; 200 inner steps per episode (20 policy steps), so episodes end
