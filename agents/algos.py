@@ -16,6 +16,7 @@ name            class                           package (extra)
 ``sbx_tqc``     ``sbx.TQC``                     sbx-rl, JAX (``sbx``)
 ``sac_lag``     ``agents.lagrangian.SACLag...`` stable-baselines3 (``train``); no filter: the
                                                 constrained-RL baseline (cost from ``info``)
+``ppo_lag``     ``agents.ppo_lagrangian.PPOL..`` the same for PPO (OmniSafe's PPOLag)
 ==============  ==============================  =================================================
 
 One more algorithm is one line: ``ALGOS["name"] = "package.module:Class"``.
@@ -66,6 +67,7 @@ ALGOS: dict[str, str] = {
     "sbx_tqc": "sbx:TQC",
     # the constrained-RL baseline (issue 16): SAC with a cost critic and a Lagrange multiplier
     "sac_lag": "agents.lagrangian:SACLagrangian",
+    "ppo_lag": "agents.ppo_lagrangian:PPOLagrangian",
 }
 
 #: top-level package -> the pip extra of this project that installs it.

@@ -179,13 +179,15 @@ class CostRolloutBuffer(RolloutBuffer):
             self.cost_advantages[step] = last_gae
         self.cost_returns = self.cost_advantages + self.cost_values
 
-    def get(self, batch_size: int | None = None) -> Generator[CostRolloutBufferSamples, None, None]:
+    def get(  # type: ignore[override]  # SB3 types samples as its own NamedTuple
+        self, batch_size: int | None = None
+    ) -> Generator[CostRolloutBufferSamples, None, None]:
         if not self.generator_ready:  # SB3's get flattens its own arrays and sets the flag
             for name in _COST_ARRAYS:
                 setattr(self, name, self.swap_and_flatten(getattr(self, name)))
         yield from super().get(batch_size)  # type: ignore[misc]
 
-    def _get_samples(
+    def _get_samples(  # type: ignore[override]  # SB3 types samples as its own NamedTuple
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
     ) -> CostRolloutBufferSamples:
         base = super()._get_samples(batch_inds, env)
@@ -283,14 +285,8 @@ class PPOLagrangian(PPO):
         self.cost_window = int(cost_window)
         self.cost_gamma = cost_gamma
         self.cost_gae_lambda = cost_gae_lambda
-        super().__init__(
-            policy,
-            env,
-            *args,
-            rollout_buffer_class=rollout_buffer_class,
-            _init_setup_model=False,
-            **kwargs,
-        )
+        kwargs.update(rollout_buffer_class=rollout_buffer_class, _init_setup_model=False)
+        super().__init__(policy, env, *args, **kwargs)
         if _init_setup_model:
             self._setup_model()
 
@@ -313,7 +309,7 @@ class PPOLagrangian(PPO):
             self.cost_critic.apply(partial(BasePolicy.init_weights, gain=np.sqrt(2)))
             BasePolicy.init_weights(self.cost_critic.net[-1], gain=1.0)
         self.cost_critic = self.cost_critic.to(self.device)
-        self.cost_critic.optimizer = p.optimizer_class(
+        self.cost_critic.optimizer = p.optimizer_class(  # type: ignore[call-arg]  # as SB3's
             self.cost_critic.parameters(), lr=self.lr_schedule(1), **p.optimizer_kwargs
         )
         self.lagrangian_multiplier = th.tensor(

@@ -44,6 +44,7 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
     "sbx_tqc": {"learning_starts": 1000, "policy_kwargs": {"net_arch": [128, 128]}},
     "sbx_ppo": {"n_steps": 1024, "batch_size": 64, "policy_kwargs": {"net_arch": [64, 64]}},
     "sac_lag": {"learning_starts": 1000, "policy_kwargs": {"net_arch": [128, 128]}},
+    "ppo_lag": {"n_steps": 1024, "batch_size": 64, "policy_kwargs": {"net_arch": [64, 64]}},
 }
 
 

@@ -208,22 +208,29 @@ def test_train_script_takes_td3(tmp_path):
     assert config["algo"] == "td3" and type(model).__name__ == "TD3"
 
 
-def test_the_lagrangian_baseline_trains_by_name_and_loads_back(tmp_path):
+@pytest.mark.parametrize(
+    "algo, params",
+    [
+        ("sac_lag", {"learning_starts": 50, "batch_size": 32}),
+        ("ppo_lag", {"n_steps": 64, "batch_size": 32, "n_epochs": 1}),
+    ],
+)
+def test_the_lagrangian_baselines_train_by_name_and_load_back(algo, params, tmp_path):
     from agents import EnvConfig
-    from agents.lagrangian import SACLagrangian
+    from agents.algos import algo_class
     from agents.training import train
 
     env = EnvConfig(use_filter=False, env_kwargs={"max_episode_steps": 50})
-    params = {"learning_starts": 50, "cost_limit": 5.0, "batch_size": 32}
     model, cfg = train(
-        "sac_lag",
+        algo,
         100,
         tmp_path,
         env_config=env,
-        hyperparams=params,
+        hyperparams={**params, "cost_limit": 5.0},
         progress_bar=False,
         tensorboard=False,
     )
-    assert isinstance(model, SACLagrangian) and model.cost_limit == 5.0
+    cls = algo_class(algo)
+    assert isinstance(model, cls) and model.cost_limit == 5.0
     loaded, run_config = load_model(tmp_path)
-    assert isinstance(loaded, SACLagrangian) and run_config["algo"] == "sac_lag"
+    assert isinstance(loaded, cls) and run_config["algo"] == algo
