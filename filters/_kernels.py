@@ -1055,6 +1055,25 @@ def _barrier_minima(points, radii, obs_pos, q, scale, q_max, q_min, D_min, xi_s,
     return h_obs_min, dist, h_jl_min, h_goal, finite
 
 
+def _say_if_compiling() -> None:
+    """One line on stderr when numba's cache of these kernels (``__pycache__`` beside this file)
+    is missing or older than the source: the first filter then compiles for ~20 s, once after an
+    install or an edit (the environment says the same of its own kernels)."""
+    import os
+    import sys
+
+    src = __file__
+    cache = os.path.join(os.path.dirname(src), "__pycache__")
+    fresh = os.path.isdir(cache) and any(
+        f.startswith("_kernels.")
+        and f.endswith(".nbi")
+        and os.path.getmtime(os.path.join(cache, f)) >= os.path.getmtime(src)
+        for f in os.listdir(cache)
+    )
+    if not fresh and "NUMBA_CACHE_DIR" not in os.environ:
+        print("filters: compiling the filter's kernels, once: ~20 s", file=sys.stderr, flush=True)
+
+
 def kernels():
     """The compiled ``(_build_packed, _finish_packed, _daqp_inputs, _piqp_reduce, _piqp_expand,
     _barrier_minima, _build_packed_table, _table_minimum)`` (``_build_step``, ``_finish_step``
@@ -1063,6 +1082,7 @@ def kernels():
     time after an install or an edit of this file."""
     global _KERNELS
     if _KERNELS is None:
+        _say_if_compiling()
         import numba
         from numba import types as t
 

@@ -90,3 +90,18 @@ def test_config_is_frozen_and_pickles_with_a_schedule():
     assert c.replace(xi_s=3.0).xi_s == 3.0
     with pytest.raises(FilterConfigError, match="xi_s"):
         c.replace(xi_s=-3.0)
+
+
+def test_the_filter_says_when_it_compiles_its_kernels(tmp_path, monkeypatch, capsys):
+    from filters import _kernels
+
+    src = tmp_path / "_kernels.py"
+    src.write_text("")
+    monkeypatch.setattr(_kernels, "__file__", str(src))
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    _kernels._say_if_compiling()
+    assert "compiling the filter's kernels, once" in capsys.readouterr().err
+    (tmp_path / "__pycache__").mkdir()
+    (tmp_path / "__pycache__" / "_kernels._build_step-1.py311.nbi").write_text("")
+    _kernels._say_if_compiling()
+    assert capsys.readouterr().err == ""  # a cache newer than the source: no notice
