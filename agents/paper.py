@@ -346,9 +346,13 @@ def run_experiment(
     time_scale: float = 1.0,
     scenario: Scenario | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    video_dir: str | Path | None = None,
     **overrides: Any,
 ) -> ExperimentResult:
     """Run experiment ``name`` (zero nominal command through the filter) and record it.
+
+    ``video_dir``: also record the run as ``video_dir/<name>-episode-0.mp4`` (real time, with
+    the safety panel: ``agents.video.record_video``; offscreen GL and moviepy needed).
 
     ``scenario``: a scene to use instead of :func:`scenario_for` (already time-scaled; e.g. one
     modified with ``dataclasses.replace``). ``env_kwargs``: more ``gym.make`` keyword arguments
@@ -362,6 +366,8 @@ def run_experiment(
     sp = spec(name)
     sc = scenario_for(name, time_scale) if scenario is None else scenario
     n_steps = int(round(sp.duration * time_scale / DT))
+    if video_dir is not None:
+        env_kwargs = {"render_mode": "rgb_array", **(env_kwargs or {})}
     base_env = gym.make(
         "CollabUR10e-v0", scenario=sc, max_episode_steps=n_steps, **(env_kwargs or {})
     )
@@ -369,8 +375,13 @@ def run_experiment(
     if not math.isclose(u.dt, DT):
         raise ValueError(f"the environment's dt = {u.dt} differs from {DT}")
     cfg = filter_config(name, u.dt, u.qd_max, time_scale, **overrides)
-    env = TankCBFSafetyFilter(base_env, cfg)
-    flt = env.filter
+    filtered = TankCBFSafetyFilter(base_env, cfg)
+    flt = filtered.filter  # taken before a recorder wraps it (wrappers do not forward attributes)
+    env: gym.Env = filtered
+    if video_dir is not None:
+        from agents.video import record_video
+
+        env = record_video(env, video_dir, name_prefix=name, title=name)
     qd_bound = np.asarray(cfg.qd_max) * (1.0 - 1e-9)
     rows = {k: np.full(n_steps, np.nan) for k in COLUMNS}
     env.reset(seed=0)
@@ -1163,10 +1174,12 @@ def run_experiments(
     out_dir: str | Path | None = None,
     time_scale: float = 1.0,
     log: Callable[[str], None] | None = None,
+    video_dir: str | Path | None = None,
     **overrides: Any,
 ) -> dict[str, ExperimentResult]:
     """Run the named experiments (all by default); with ``out_dir`` write per experiment
-    ``<name>.png`` and ``<name>.csv`` and a ``summary.json``. The no_tank figure draws the
+    ``<name>.png`` and ``<name>.csv`` and a ``summary.json``; with ``video_dir`` a video of each
+    run (``<name>-episode-0.mp4``). The no_tank figure draws the
     passivity run next to it (run for the purpose if not among ``names``)."""
     names = list(EXPERIMENTS if not names else names)
     for n in names:
@@ -1175,7 +1188,7 @@ def run_experiments(
     for n in names:
         if log:
             log(f"running {n} ...")
-        results[n] = run_experiment(n, time_scale, **overrides)
+        results[n] = run_experiment(n, time_scale, video_dir=video_dir, **overrides)
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)

@@ -41,6 +41,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="JSON",
         help="FilterConfig fields changed in every run, e.g. '{\"anti_windup\": false}'",
     )
+    ap.add_argument(
+        "--video",
+        default=None,
+        metavar="DIR",
+        help="also record each run as DIR/<name>-episode-0.mp4 (real time, with a safety panel)",
+    )
     return ap
 
 
@@ -50,6 +56,11 @@ def main(argv=None) -> int:
     bad = [n for n in args.names if n not in paper.EXPERIMENTS]
     if bad:
         ap.error(f"unknown experiment(s) {bad}; choose from {list(paper.EXPERIMENTS)}")
+    if args.video is not None:
+        from scripts._gl import NO_GL_MESSAGE, select_gl
+
+        if select_gl() is None:
+            ap.error(NO_GL_MESSAGE)
     overrides = dict(args.filter_config)
     if args.solver is not None:
         overrides["solver"] = args.solver
@@ -58,6 +69,7 @@ def main(argv=None) -> int:
         args.out,
         args.time_scale,
         log=lambda m: print(m, flush=True),
+        video_dir=args.video,
         **overrides,
     )
     print(paper.format_table(r.summary for r in results.values()))

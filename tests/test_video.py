@@ -183,3 +183,14 @@ def test_evaluate_records_the_first_episodes(tmp_path):
     assert [p.name for p in (tmp_path / "v").iterdir()] == ["filter_on-episode-0.mp4"]
     fps, frames = _read_video(tmp_path / "v" / "filter_on-episode-0.mp4")
     assert fps == 50 and len(frames) >= 5  # ActionRepeat(10): one frame per policy step
+
+
+@requires_gl
+def test_paper_experiments_record_each_run(tmp_path):
+    from agents import paper
+
+    paper.run_experiments(["guided"], None, time_scale=0.05, video_dir=tmp_path / "v")
+    assert [p.name for p in (tmp_path / "v").iterdir()] == ["guided-episode-0.mp4"]
+    fps, frames = _read_video(tmp_path / "v" / "guided-episode-0.mp4")
+    # 10 s x 0.05 = 0.5 s at 500 Hz, recorded at real time: 50 frames a second
+    assert fps == 50 and 20 <= len(frames) <= 30
