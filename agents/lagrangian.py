@@ -63,7 +63,33 @@ from torch.nn import functional as F
 
 __all__ = ["CostReplayBuffer", "CostReplayBufferSamples", "SACLagrangian"]
 
-_LAMBDA_OPTIMIZERS = {"adam": th.optim.Adam, "sgd": th.optim.SGD}
+LAMBDA_OPTIMIZERS = {"adam": th.optim.Adam, "sgd": th.optim.SGD}
+
+
+def check_lagrange_arguments(
+    cost_limit: float,
+    lambda_lr: float,
+    lambda_init: float,
+    lambda_optimizer: str,
+    lambda_max: float | None,
+    cost_window: int,
+) -> None:
+    """``ValueError`` naming the first bad argument of the Lagrange multiplier (the
+    constructors of ``SACLagrangian`` and ``agents.ppo_lagrangian.PPOLagrangian``)."""
+    if not np.isfinite(cost_limit) or cost_limit < 0:
+        raise ValueError(f"cost_limit must be a finite number >= 0, got {cost_limit!r}")
+    if not np.isfinite(lambda_lr) or lambda_lr <= 0:
+        raise ValueError(f"lambda_lr must be a finite number > 0, got {lambda_lr!r}")
+    if not np.isfinite(lambda_init) or lambda_init < 0:
+        raise ValueError(f"lambda_init must be a finite number >= 0, got {lambda_init!r}")
+    if lambda_optimizer not in LAMBDA_OPTIMIZERS:
+        raise ValueError(
+            f"lambda_optimizer must be one of {sorted(LAMBDA_OPTIMIZERS)}, got {lambda_optimizer!r}"
+        )
+    if lambda_max is not None and not lambda_max >= lambda_init:
+        raise ValueError(f"lambda_max must be None or >= lambda_init, got {lambda_max!r}")
+    if not isinstance(cost_window, int | np.integer) or cost_window < 1:
+        raise ValueError(f"cost_window must be an integer >= 1, got {cost_window!r}")
 
 
 class CostReplayBufferSamples(NamedTuple):
@@ -151,21 +177,9 @@ class SACLagrangian(SAC):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
-        if not np.isfinite(cost_limit) or cost_limit < 0:
-            raise ValueError(f"cost_limit must be a finite number >= 0, got {cost_limit!r}")
-        if not np.isfinite(lambda_lr) or lambda_lr <= 0:
-            raise ValueError(f"lambda_lr must be a finite number > 0, got {lambda_lr!r}")
-        if not np.isfinite(lambda_init) or lambda_init < 0:
-            raise ValueError(f"lambda_init must be a finite number >= 0, got {lambda_init!r}")
-        if lambda_optimizer not in _LAMBDA_OPTIMIZERS:
-            raise ValueError(
-                f"lambda_optimizer must be one of {sorted(_LAMBDA_OPTIMIZERS)}, "
-                f"got {lambda_optimizer!r}"
-            )
-        if lambda_max is not None and not lambda_max >= lambda_init:
-            raise ValueError(f"lambda_max must be None or >= lambda_init, got {lambda_max!r}")
-        if not isinstance(cost_window, int | np.integer) or cost_window < 1:
-            raise ValueError(f"cost_window must be an integer >= 1, got {cost_window!r}")
+        check_lagrange_arguments(
+            cost_limit, lambda_lr, lambda_init, lambda_optimizer, lambda_max, cost_window
+        )
         if cost_gamma is not None and not 0.0 <= cost_gamma <= 1.0:
             raise ValueError(f"cost_gamma must be None or in [0, 1], got {cost_gamma!r}")
         if replay_buffer_class is None:
@@ -212,7 +226,7 @@ class SACLagrangian(SAC):
         self.lagrangian_multiplier = th.tensor(
             self.lambda_init, dtype=th.float32, device=self.device, requires_grad=True
         )
-        self.lambda_optimizer = _LAMBDA_OPTIMIZERS[self.lambda_optimizer_name](
+        self.lambda_optimizer = LAMBDA_OPTIMIZERS[self.lambda_optimizer_name](
             [self.lagrangian_multiplier], lr=self.lambda_lr
         )
         # the completed episodes' costs (the estimate's window; a loaded model keeps its own)

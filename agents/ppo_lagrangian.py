@@ -86,9 +86,10 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from torch import nn
 from torch.nn import functional as F
 
+from agents.lagrangian import LAMBDA_OPTIMIZERS, check_lagrange_arguments
+
 __all__ = ["CostRolloutBuffer", "CostRolloutBufferSamples", "CostValueNet", "PPOLagrangian"]
 
-_LAMBDA_OPTIMIZERS = {"adam": th.optim.Adam, "sgd": th.optim.SGD}
 _COST_ARRAYS = ("costs", "cost_values", "cost_advantages", "cost_returns")
 
 
@@ -253,21 +254,9 @@ class PPOLagrangian(PPO):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
-        if not np.isfinite(cost_limit) or cost_limit < 0:
-            raise ValueError(f"cost_limit must be a finite number >= 0, got {cost_limit!r}")
-        if not np.isfinite(lambda_lr) or lambda_lr <= 0:
-            raise ValueError(f"lambda_lr must be a finite number > 0, got {lambda_lr!r}")
-        if not np.isfinite(lambda_init) or lambda_init < 0:
-            raise ValueError(f"lambda_init must be a finite number >= 0, got {lambda_init!r}")
-        if lambda_optimizer not in _LAMBDA_OPTIMIZERS:
-            raise ValueError(
-                f"lambda_optimizer must be one of {sorted(_LAMBDA_OPTIMIZERS)}, "
-                f"got {lambda_optimizer!r}"
-            )
-        if lambda_max is not None and not lambda_max >= lambda_init:
-            raise ValueError(f"lambda_max must be None or >= lambda_init, got {lambda_max!r}")
-        if not isinstance(cost_window, int | np.integer) or cost_window < 1:
-            raise ValueError(f"cost_window must be an integer >= 1, got {cost_window!r}")
+        check_lagrange_arguments(
+            cost_limit, lambda_lr, lambda_init, lambda_optimizer, lambda_max, cost_window
+        )
         for name, value in (("cost_gamma", cost_gamma), ("cost_gae_lambda", cost_gae_lambda)):
             if value is not None and not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be None or in [0, 1], got {value!r}")
@@ -315,7 +304,7 @@ class PPOLagrangian(PPO):
         self.lagrangian_multiplier = th.tensor(
             self.lambda_init, dtype=th.float32, device=self.device, requires_grad=True
         )
-        self.lambda_optimizer = _LAMBDA_OPTIMIZERS[self.lambda_optimizer_name](
+        self.lambda_optimizer = LAMBDA_OPTIMIZERS[self.lambda_optimizer_name](
             [self.lagrangian_multiplier], lr=self.lambda_lr
         )
         # the finished episodes' costs (the estimate's window; a loaded model keeps its own)
