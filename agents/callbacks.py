@@ -20,7 +20,8 @@ logs to SB3's logger (so to TensorBoard) under ``safety/``:
 
 ``summary()`` returns the totals and, under ``violating_episodes``, one entry per episode with a
 violation (its index, the env, the training timestep it ended at, its violation steps and
-those of each cause, the onset's cause, its smallest obstacle distance and tank energy), and
+those of each cause, the onset's cause and violated rows (``onset_rows``, e.g.
+``"joint_limits"``), its smallest obstacle distance and tank energy), and
 the totals by cause under ``violation_steps_by_cause`` (None if the env does not classify them);
 ``save_path`` writes them as JSON when training ends.
 """
@@ -36,7 +37,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.causes import CAUSES
-from agents.evaluation import ONSET_OPERATOR_EMPTY_TANK, violation_onset
+from agents.evaluation import ONSET_OPERATOR_EMPTY_TANK, violated_rows, violation_onset
 
 __all__ = ["SafetyLoggingCallback"]
 
@@ -50,6 +51,7 @@ class _Episode:
         "inner_steps",
         "qp_failures",
         "onset",
+        "onset_rows",
         "by_cause",
     )
 
@@ -61,6 +63,7 @@ class _Episode:
         self.inner_steps = 0
         self.qp_failures = 0
         self.onset = ""
+        self.onset_rows = ""
         self.by_cause = dict.fromkeys(CAUSES, 0)
 
 
@@ -105,7 +108,7 @@ class SafetyLoggingCallback(BaseCallback):
             ep = self._current[i]
             n_cost = int(info.get("n_cost_steps", float(info.get("cost", 0.0)) > 0))
             if n_cost and not ep.cost_steps:  # the first violation of the episode: its cause
-                ep.onset = violation_onset(info)
+                ep.onset, ep.onset_rows = violation_onset(info), violated_rows(info)
             ep.cost_steps += n_cost
             if f"n_cost_steps_{CAUSES[0]}" in info:
                 if self.total_by_cause is None:
@@ -161,6 +164,7 @@ class SafetyLoggingCallback(BaseCallback):
                         else {}
                     ),
                     "onset": ep.onset,
+                    "onset_rows": ep.onset_rows,
                     "min_obstacle_distance": (
                         float(ep.distance_min) if np.isfinite(ep.distance_min) else None
                     ),

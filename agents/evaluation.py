@@ -25,6 +25,8 @@ Per-episode figures (``EPISODE_FIELDS``):
 ``violation_onset``         ``""`` (no violation), ``"operator_empty_tank"`` (the first one came
                             in a policy step where the operator pulled and the passivity row was
                             binding) or ``"other"``
+``violation_onset_rows``    the rows violated at that step, e.g. ``"joint_limits"`` (``+`` between
+                            names; :func:`violated_rows`)
 ==========================  ====================================================================
 """
 
@@ -49,6 +51,7 @@ __all__ = [
     "plot_run",
     "plot_training",
     "run_episode",
+    "violated_rows",
     "violation_onset",
     "summarize",
     "write_csv",
@@ -72,6 +75,7 @@ EPISODE_FIELDS = (
     "qp_failures",
     "action_clipped",
     "violation_onset",
+    "violation_onset_rows",
 )
 
 #: ``violation_onset`` of an episode whose first violation came while the operator was pulling
@@ -80,6 +84,13 @@ EPISODE_FIELDS = (
 #: DESIGN section 5), so such a violation is the operator's pull against an empty tank, whatever
 #: the policy does.
 ONSET_OPERATOR_EMPTY_TANK = "operator_empty_tank"
+
+
+def violated_rows(info: dict[str, Any]) -> str:
+    """The violated rows of ``info["violation"]``, sorted and joined by ``+`` (``""`` without a
+    filter or a violated row): which constraint a violation broke, e.g. ``"joint_limits"`` or
+    ``"collision+obstacle"``."""
+    return "+".join(sorted(k for k, v in (info.get("violation") or {}).items() if v))
 
 
 def violation_onset(info: dict[str, Any]) -> str:
@@ -108,6 +119,7 @@ def run_episode(
     success = False
     clipped = 0
     onset = ""
+    onset_rows = ""
     by_cause: dict[str, int] | None = None  # None: the env does not classify the violations
     trace: dict[str, list[float]] = {"t": [], "obstacle_distance": [], "tank_energy": []}
     dt = float(getattr(env.unwrapped, "dt", 0.002))
@@ -122,7 +134,7 @@ def run_episode(
         inner += n
         n_cost = int(info.get("n_cost_steps", float(info.get("cost", 0.0)) > 0))
         if n_cost and not cost_steps:  # the policy step of the first violation: its cause
-            onset = violation_onset(info)
+            onset, onset_rows = violation_onset(info), violated_rows(info)
         cost_steps += n_cost
         if f"n_cost_steps_{CAUSES[0]}" in info:
             by_cause = by_cause or dict.fromkeys(CAUSES, 0)
@@ -158,6 +170,7 @@ def run_episode(
         "qp_failures": qp_failures,
         "action_clipped": clipped,
         "violation_onset": onset,
+        "violation_onset_rows": onset_rows,
     }
     return record, {k: np.asarray(v) for k, v in trace.items()}
 

@@ -216,3 +216,15 @@ def test_training_curves_bad_group_one_line_exit_2(tmp_path):
         assert r.returncode == 2 and r.stderr.count("\n") == 1
         assert "--training-curves: no run directory" in r.stderr
     assert not (tmp_path / "eval_training.png").exists()
+
+
+def test_the_onset_names_the_rows_the_first_violation_broke():
+    # the record and the training callback say which constraint broke first (issue 16)
+    from agents.evaluation import violated_rows
+
+    first = {"cost": 1.0, "violation": {"obstacle": False, "joint_limits": True, "tank": False}}
+    later = {"cost": 1.0, "violation": {"obstacle": True, "collision": True}}
+    rec, _ = run_episode(_ScriptedInfos([{"cost": 0.0}, first, later]), make_policy("zero"), 0)
+    assert rec["violation_onset_rows"] == "joint_limits"
+    assert violated_rows(later) == "collision+obstacle"
+    assert violated_rows({"cost": 1.0}) == ""  # no filter: no rows to name

@@ -164,8 +164,9 @@ def test_callback_lists_the_violating_episodes_by_hand_count():
         def get_env(self):
             return type("E", (), {"num_envs": 1})()
 
-    def info(cost, human=False, passive=False, tank=1.0, dist=0.5):
+    def info(cost, human=False, passive=False, tank=1.0, dist=0.5, rows=()):
         return {
+            "violation": {r: True for r in rows},
             "n_cost_steps": cost,
             "cost": float(cost > 0),
             "n_inner_steps": 10,
@@ -176,7 +177,7 @@ def test_callback_lists_the_violating_episodes_by_hand_count():
         }
 
     episodes = [
-        [info(0), info(2, dist=0.2), info(0)],
+        [info(0), info(2, dist=0.2, rows=("joint_limits",)), info(0)],
         [info(0), info(0)],
         [info(0, tank=0.1), info(3, human=True, passive=True, tank=0.1, dist=0.24)],
     ]
@@ -198,6 +199,7 @@ def test_callback_lists_the_violating_episodes_by_hand_count():
             "timestep": 3,
             "violation_steps": 2,
             "onset": "other",
+            "onset_rows": "joint_limits",
             "min_obstacle_distance": 0.2,
             "min_tank_energy": 1.0,
         },
@@ -207,6 +209,7 @@ def test_callback_lists_the_violating_episodes_by_hand_count():
             "timestep": 7,
             "violation_steps": 3,
             "onset": "operator_empty_tank",
+            "onset_rows": "",
             "min_obstacle_distance": 0.24,
             "min_tank_energy": 0.1,
         },
