@@ -4,7 +4,6 @@ fields, the new scenarios' determinism, and the existing scenarios left as they 
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import math
 import pickle
@@ -453,41 +452,47 @@ def test_rendering_draws_the_person():
 # ---------------------------------------------------------------------------------------------
 # the existing scenarios as they were
 # ---------------------------------------------------------------------------------------------
-def _digest(scenario, seed, n=400):
-    """A hash of n random steps: observation, reward, cost, F/T, obstacle distance, the robot
-    points and the Jacobians."""
+def _checksums(scenario, seed, n=400):
+    """Sums over n random steps of |observation|, |reward|, cost, |F/T|, the obstacle distance,
+    |robot points| and |Jacobians| (the points' and the TCP's)."""
     env = gym.make("CollabUR10e-v0", scenario=scenario)
     rng = np.random.default_rng(seed + 100)
-    h = hashlib.sha256()
     obs, info = env.reset(seed=seed)
-    h.update(obs.tobytes())
-    h.update(np.float64(info["cost"]).tobytes())
+    sums = np.zeros(7)
     for _ in range(n):
         obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, 6).astype(np.float32))
         s = env.unwrapped.robot_state()
-        for x in (
-            obs, np.float64(r), np.float64(info["cost"]), info["ee_force"],
-            np.float64(info["obstacle_distance"]), s.points, s.point_jacobians, s.J,
-        ):  # fmt: skip
-            h.update(np.asarray(x, dtype=np.float64).tobytes())
+        sums += [
+            np.abs(obs).sum(), abs(r), info["cost"], np.abs(info["ee_force"]).sum(),
+            info["obstacle_distance"], np.abs(s.points).sum(),
+            np.abs(s.point_jacobians).sum() + np.abs(s.J).sum(),
+        ]  # fmt: skip
         if term or trunc:
             obs, info = env.reset()
-    return h.hexdigest()[:16]
+    return sums
 
 
-# Recorded at 490bdaa (before the person) with this _digest; a change of these means that
-# existing scenarios no longer reproduce (on this platform: MuJoCo 3.x/numba builds may differ).
+# The scenarios before the person, to rounding. A bit-exact digest of these steps, recorded at
+# 490bdaa (before the person), held through e256135 on the machine it was recorded on, but its
+# bits differ on another CPU with the same code and packages; so these sums, recorded at d97da50
+# (whose scenarios matched 490bdaa's bit for bit there), are compared to 1e-7 relative. A change
+# in a scenario's draw or in the dynamics moves them by far more. The F/T sum is noise (no
+# operator in these 400 steps): the absolute tolerance covers it.
 GOLDEN = {
-    ("default", 0): "632dd68ad49b6fc7",
-    ("default", 1): "88a2aa9f19b5760a",
-    ("paper_guided", 0): "58f8460aad2bde72",
-    ("paper_obstacle", 0): "be046aa1691a3c55",
-}
+    ("default", 0): [6526.514318916973, 193.16727636761794, 0.0, 7.629295043214569e-12,
+                     360.2279768886657, 3029.8554266342626, 10018.210414228053],
+    ("default", 1): [5981.988851690665, 164.25840730318782, 0.0, 7.135794674606195e-12,
+                     190.55496732041675, 3185.9938107977155, 10280.227199105027],
+    ("paper_guided", 0): [7264.429541723858, 153.15318193288, 0.0, 6.8353271634235884e-12,
+                          924.5330361654566, 3213.089444575318, 10203.434099050448],
+    ("paper_obstacle", 0): [6195.00104803759, 153.15318193288, 0.0, 6.8353271634235884e-12,
+                            245.563547178698, 2913.6173631196425, 10034.962380707797],
+}  # fmt: skip
 
 
 @pytest.mark.parametrize("key", list(GOLDEN))
-def test_existing_scenarios_are_bit_identical_to_before_the_person(key):
-    assert _digest(*key) == GOLDEN[key]
+def test_existing_scenarios_reproduce_as_before_the_person(key):
+    np.testing.assert_allclose(_checksums(*key), GOLDEN[key], rtol=1e-7, atol=1e-9)
 
 
 def test_default_never_draws_a_person():
