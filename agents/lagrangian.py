@@ -193,7 +193,8 @@ class CostReplayBuffer(ReplayBuffer):
     def _get_samples(  # type: ignore[override]  # SB3 types samples as its own NamedTuple
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
     ) -> CostReplayBufferSamples:
-        # the env of each sample, from numpy's global generator, which SB3 seeds (as its own buffer);
+        # the env of each sample, from numpy's global generator, which SB3 seeds (as its
+        # own buffer);
         # the observations are arrays (a Box space), so _normalize_obs returns arrays
         e = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # noqa: NPY002
         b = batch_inds
