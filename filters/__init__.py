@@ -23,21 +23,11 @@ from .barriers import Barrier, GoalBarrier, JointLimitBarrier, ObstacleBarrier, 
 from .config import UR10E_Q_MAX, UR10E_Q_MIN, UR10E_QD_MAX, FilterConfig
 from .core import FilterReport, SafetyFilter
 from .exceptions import FilterConfigError, FilterError, FilterInputError
-from .qp import (
-    SOLVER_BACKENDS,
-    QPAssembler,
-    QPLayout,
-    QpsolversBackend,
-    available_backends,
-    check_solution,
-)
-from .qp_backends import register_filter_backends
+from .qp import QPAssembler, QPLayout, check_solution
+from .solvers import SOLVER_BACKENDS, available_backends, make_backend
+from .solvers.qpsolvers_ import QpsolversBackend
 from .state import RobotState
 from .tank import EnergyTank
-
-# the fast paths ("daqp", "daqp-soft", "piqp", "proxqp": own APIs, setup reused) and the
-# "qpsolvers:<solver>" names (filters.qp_backends)
-register_filter_backends()
 
 # fmt: off
 __all__ = [
@@ -46,7 +36,8 @@ __all__ = [
     "GainSchedule", "GoalBarrier", "JointLimitBarrier", "ObstacleBarrier", "TableBarrier",
     "PiecewiseConstantGains", "QPAssembler", "QPLayout", "QpsolversBackend", "RobotState",
     "SafetyFilter", "SinusoidalGains", "TankCBFSafetyFilter", "VariableAdmittance",
-    "available_backends", "check_solution", "dls_solve", "repulsive_force", "repulsive_potential",
+    "available_backends", "check_solution", "dls_solve", "make_backend", "repulsive_force",
+    "repulsive_potential",
 ]
 # fmt: on
 

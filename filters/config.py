@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from .exceptions import FilterConfigError
+from .solvers import available_backends, unknown_options
 
 __all__ = ["UR10E_Q_MAX", "UR10E_Q_MIN", "UR10E_QD_MAX", "FilterConfig"]
 
@@ -71,7 +72,7 @@ class FilterConfig:
       ``qd_max`` [rad/s] (bounds), ``qdd_max`` [rad/s^2] (bounds around the previous command,
       widened to contain 0).
     - Solver: ``solver`` (``"daqp"``, ``"piqp"``, ``"proxqp"``, ``"daqp-soft"``,
-      ``"qpsolvers:<name>"`` or a name registered in :data:`filters.qp.SOLVER_BACKENDS`),
+      ``"qpsolvers:<name>"`` or a name registered in :data:`filters.solvers.SOLVER_BACKENDS`),
       ``solver_options`` (names checked), ``residual_tol`` (the largest violation accepted,
       whatever the solver says), ``intervention_tol`` [rad/s].
     - ``wrench_stale_steps``: a wrench repeated bit for bit this many steps is a frozen sensor,
@@ -229,11 +230,9 @@ class FilterConfig:
             )
 
     def _check_solver(self) -> None:
-        from .qp import available_backends, check_solver_options
-
         if not isinstance(self.solver, str) or self.solver not in available_backends():
             raise _err("solver", self.solver, f"unknown solver; available: {available_backends()}")
-        bad = check_solver_options(self.solver, self.solver_options)
+        bad = unknown_options(self.solver, self.solver_options)
         if bad:
             raise _err(
                 "solver_options",

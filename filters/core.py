@@ -28,9 +28,10 @@ from .barriers import GoalBarrier, JointLimitBarrier, ObstacleBarrier, TableBarr
 from .config import FilterConfig
 from .evaluation import evaluate
 from .exceptions import FilterInputError
-from .qp import QPAssembler, QPLayout, make_backend
-from .qp_backends import SOLVED, DaqpBackend, FilterQPBackend
+from .qp import QPAssembler, QPLayout
 from .report import BarrierSummary, FilterReport, fallback_summary
+from .solvers import make_backend
+from .solvers.daqp import DaqpBackend
 from .state import RobotState
 from .tank import EnergyTank
 
@@ -58,7 +59,7 @@ class _Packed(NamedTuple):
     std: bool  # the standard barriers: their rows are written by the build kernel
     daqp: DaqpBackend | None  # the DAQP backend whose inputs the build kernel writes
     ib: np.ndarray
-    dflat: np.ndarray
+    dflat: np.ndarray  # its buffer (replaced if it sets up for another shape)
     rows: tuple[int, int]  # obstacle and table rows
     M: np.ndarray  # the admittance's gains they were made for (compared by identity)
     D: np.ndarray
@@ -165,7 +166,8 @@ class SafetyFilter:
 
     @property
     def backend(self) -> Any:
-        """The solver (:func:`filters.qp.make_backend`); replacing it packs the buffers again."""
+        """The solver (:func:`filters.solvers.make_backend`); replacing it packs the buffers
+        again."""
         return self._backend
 
     @backend.setter
@@ -256,7 +258,7 @@ class SafetyFilter:
         if code != K.OK:
             return self._bad_input(state, q_nom, T_before, t_start)
         summary = None if pk.std else self._write_rows(state, asm, T_before)
-        x, status, found = self._solve(asm, pk.daqp, backend)
+        x, status, found = self._solve(asm, pk, backend)
         try:
             code = self.kernels[1](
                 x, found, asm._flat, fp, pk.ib, q_ref, q_nom, state.J, v_new, q_safe
@@ -295,17 +297,13 @@ class SafetyFilter:
         report.step_time_s = _pc() - t_start
         return q_safe.copy()
 
-    def _solve(self, asm: QPAssembler, daqp: DaqpBackend | None, backend) -> tuple[Any, str, bool]:
+    def _solve(self, asm: QPAssembler, pk: _Packed, backend) -> tuple[Any, str, bool]:
         """``(x, status, solved)`` of the backend on the problem (``x`` an array, empty for
-        none); with ``daqp``, its solve of the inputs the build kernel wrote."""
+        none); with ``pk.daqp``, its solve of the inputs the build kernel wrote."""
         t_solve = _pc()
-        if daqp is not None and backend._inner is daqp:
-            flags = int(self._fp[K.O_DAQP_FLAGS])
-            G = daqp._G if flags & K.DAQP_SCALED else asm.G
-            x, status = daqp.solve_prepared(asm.P, asm.q, G, flags)
-            backend.last_status = status
-            if status is not SOLVED:
-                x, status = None, "not_found"
+        daqp = pk.daqp
+        if daqp is backend and daqp is not None and daqp._dflat is pk.dflat:
+            x, status = daqp.solve_prepared(asm.P, asm.q, asm.G, int(self._fp[K.O_DAQP_FLAGS]))
         else:
             x, status = backend.solve(asm.problem)
         self.last_solve_time_s = _pc() - t_solve
@@ -328,9 +326,9 @@ class SafetyFilter:
             asm.set_bounds(*self.bounds())
         std = all(type(b) is _STANDARD.get(name) for name, b in self.barriers.items())
         daqp = None
-        if std and type(backend) is FilterQPBackend and self._qdd_dt is None:
-            inner = backend.inner_for(asm.problem)
-            daqp = inner if type(inner) is DaqpBackend else None
+        if std and type(backend) is DaqpBackend and self._qdd_dt is None:
+            backend.prepare(asm.problem)
+            daqp = backend
         values: dict[str, Any] = {name: getattr(cfg, name, None) for name in K.FP_PARAMS}
         values["slack_weight_sum"] = asm.slack_weight_sum
         if std:  # the barriers' own parameters, for their rows

@@ -1,4 +1,4 @@
-"""One convex QP per step: layout, assembly into preallocated arrays, solve, check.
+"""One convex QP per step: its layout, its assembly into preallocated arrays, an answer's check.
 
 Decision variable ``x = [q_dot (n); delta (n_s)]`` (one slack per soft CBF row). qpsolvers form
 ``min 1/2 x^T P x + q^T x  s.t.  G x <= h,  lb <= x <= ub`` with::
@@ -12,45 +12,23 @@ never a slack). Soft rows carry ``-1`` in their slack column, written once. Boun
 limits (and acceleration limits) on ``q_dot``, ``0 <= delta``.
 
 Building and solving are separate (mink's ``build_ik`` / ``solve_ik``): :class:`QPAssembler`
-fills one ``qpsolvers.Problem`` whose arrays are allocated once per layout; a *backend*
-(:class:`QpsolversBackend`, or any object with ``solve(problem) -> (x | None, status)``
-registered in :data:`SOLVER_BACKENDS`) solves it; :func:`check_solution` then checks the answer
-(finite, every row and bound within ``tol``) whatever status the solver reported.
+fills one ``qpsolvers.Problem`` whose arrays are allocated once per layout; a backend of
+:mod:`filters.solvers` solves it; :func:`check_solution` then checks the answer (finite, every
+row and bound within ``tol``) whatever status the solver reported.
 """
 
 from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import qpsolvers
 
-__all__ = [
-    "DEFAULT_SOLVER_OPTIONS",
-    "SOLVER_BACKENDS",
-    "QPAssembler",
-    "QPLayout",
-    "QpsolversBackend",
-    "available_backends",
-    "check_solution",
-    "check_solver_options",
-    "make_backend",
-]
-
-
-#: Options given to solvers through qpsolvers unless the user sets them: tolerances tight enough for
-#: :func:`check_solution` at its default ``tol = 1e-6`` (the first-order solvers' defaults are not).
-DEFAULT_SOLVER_OPTIONS: dict[str, dict[str, Any]] = {
-    # OSQP (first order) often stops short of 1e-6 on these problems (slack weights 1e6 make P
-    # ill-conditioned): the check then rejects its answer and the filter falls back to zero.
-    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 10000},
-    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
-    "scs": {"eps_abs": 1e-9, "eps_rel": 1e-9},
-}
+__all__ = ["FLAT_FIELDS", "QPAssembler", "QPLayout", "check_solution"]
 
 
 @dataclass(frozen=True)
@@ -257,59 +235,3 @@ def check_solution(
     if problem.ub is not None:
         viol = max(viol, float((x - problem.ub).max()))
     return ("solved" if viol <= tol else "residual"), viol
-
-
-class QpsolversBackend:
-    """Solve through ``qpsolvers.solve_problem`` with a named solver and options."""
-
-    def __init__(self, solver: str, options: Mapping[str, Any] | None = None):
-        self.solver = solver
-        self.options = {**DEFAULT_SOLVER_OPTIONS.get(solver, {}), **dict(options or {})}
-
-    def solve(self, problem: qpsolvers.Problem) -> tuple[np.ndarray | None, str]:
-        """``(x, status)``: ``x`` is None when the solver found nothing or raised."""
-        try:
-            sol = qpsolvers.solve_problem(problem, solver=self.solver, **self.options)
-        except Exception as exc:  # noqa: BLE001 - any solver failure becomes a reported fault
-            return None, f"solver_error: {type(exc).__name__}: {exc}"
-        if not sol.found or sol.x is None:
-            return None, "not_found"
-        return np.asarray(sol.x, dtype=float), "found"
-
-
-#: name -> factory ``(options) -> backend``. Every qpsolvers solver is available by its name; fast
-#: paths (a solver's own API with its setup reused) register here under a new name.
-SOLVER_BACKENDS: dict[str, Callable[[Mapping[str, Any]], Any]] = {}
-
-
-def available_backends() -> list[str]:
-    """Names accepted by ``FilterConfig.solver``."""
-    return sorted(set(qpsolvers.available_solvers) | set(SOLVER_BACKENDS))
-
-
-def make_backend(name: str, options: Mapping[str, Any] | None = None):
-    """The backend object for a solver name (a registered fast path first, then qpsolvers)."""
-    if name in SOLVER_BACKENDS:
-        return SOLVER_BACKENDS[name](dict(options or {}))
-    if name in qpsolvers.available_solvers:
-        return QpsolversBackend(name, options)
-    raise KeyError(f"unknown solver {name!r}; available: {available_backends()}")
-
-
-def check_solver_options(name: str, options: Mapping[str, Any]) -> list[str]:
-    """Option names the solver does not know (qpsolvers would drop them silently).
-
-    Checked against the installed library's settings (:func:`filters.qp_backends.known_options`)
-    for daqp, piqp, proxqp, osqp, clarabel, quadprog, by their plain, ``"qpsolvers:"`` or
-    fast-path names; other solvers report their own errors.
-    """
-    if not options:
-        return []
-    from .qp_backends import known_options
-
-    solver = name.split(":", 1)[1] if name.startswith("qpsolvers:") else name
-    try:
-        known = known_options("daqp" if solver == "daqp-soft" else solver)
-    except ValueError:
-        return []  # a solver without a settings list here: it reports its own errors
-    return sorted(k for k in options if k not in known)

@@ -45,7 +45,7 @@ import numpy as np
 
 from filters.recording import SCENARIOS, Recording, record  # shared with the tests
 
-#: Solvers compared; the own-API backends are those of filters.qp_backends.
+#: Solvers compared; the own-API backends are those of filters.solvers.
 QPSOLVERS = ("piqp", "daqp", "quadprog", "proxqp", "osqp", "clarabel")
 OWN_API = ("daqp", "daqp-soft", "piqp", "proxqp")
 TOL = 1e-6
@@ -164,19 +164,19 @@ def replay_filters(recs: list[Recording], solvers: list[str]) -> dict[str, dict[
 def _reference(problems: list) -> tuple[list, dict[str, int]]:
     """quadprog (Goldfarb-Idnani, exact active set) where its answer is feasible within 1e-9 and
     agrees with Clarabel (tol 1e-9) within 1e-6; else Clarabel; None if both fail."""
-    from filters.qp_backends import SOLVED, make_backend, max_violation
+    from filters.qp import check_solution
+    from filters.solvers import make_backend
 
-    n, m = problems[0][0].shape[0], problems[0][2].shape[0]
-    clarabel = make_backend("qpsolvers:clarabel", n, m)
-    quadprog = make_backend("qpsolvers:quadprog", n, m)
+    clarabel = make_backend("qpsolvers:clarabel")
+    quadprog = make_backend("qpsolvers:quadprog")
     ref, counts = [], {"quadprog": 0, "clarabel": 0, "none": 0, "disagree": 0}
     for prob in problems:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            xq, sq = quadprog.solve(*prob)
-            xc, sc = clarabel.solve(*prob)
-        xq = xq.copy() if sq == SOLVED and max_violation(xq, *prob[2:]) <= 1e-9 else None
-        xc = xc.copy() if sc == SOLVED else None
+            xq, _ = quadprog.solve(prob)
+            xc, _ = clarabel.solve(prob)
+        xq = xq.copy() if check_solution(prob, xq, 1e-9)[0] == "solved" else None
+        xc = xc.copy() if xc is not None else None
         if xq is not None and xc is not None and np.abs(xq - xc)[:6].max() > TOL:
             counts["disagree"] += 1
         if xq is not None:
@@ -190,7 +190,10 @@ def _reference(problems: list) -> tuple[list, dict[str, int]]:
 
 def solve_alone(recs: list[Recording], variants: list[tuple[str, str, dict]]) -> dict[str, Any]:
     """``variants``: (label, backend name, make_backend kwargs); turns every BLOCK problems."""
-    from filters.qp_backends import SOLVED, make_backend, max_violation, slack_structure
+    import qpsolvers
+
+    from filters.qp import check_solution
+    from filters.solvers import make_backend
 
     res = {
         label: {"solve": [], "dq": 0.0, "viol": 0.0, "failures": 0, "problems": 0}
@@ -198,17 +201,11 @@ def solve_alone(recs: list[Recording], variants: list[tuple[str, str, dict]]) ->
     }
     ref_counts = {"quadprog": 0, "clarabel": 0, "none": 0, "disagree": 0}
     for rec in recs:
-        probs = rec.problems
+        probs = [qpsolvers.Problem(*p[:4], None, None, *p[4:]) for p in rec.problems]
         ref, counts = _reference(probs)
         for k, v in counts.items():
             ref_counts[k] += v
-        n, m = probs[0][0].shape[0], probs[0][2].shape[0]
-        import qpsolvers
-
-        rows = slack_structure(qpsolvers.Problem(*probs[0][:4], None, None, *probs[0][4:]))
-        backends = {
-            label: make_backend(name, n, m, slack_rows=rows, **kw) for label, name, kw in variants
-        }
+        backends = {label: make_backend(name, **kw) for label, name, kw in variants}
         nq = rec.states[0].q.shape[0]
         for blk in _blocks(len(probs)):
             for label, be in backends.items():
@@ -218,15 +215,15 @@ def solve_alone(recs: list[Recording], variants: list[tuple[str, str, dict]]) ->
                     warnings.simplefilter("ignore")
                     for prob in probs[blk]:
                         t0 = _pc()
-                        x, status = be.solve(*prob)
+                        x, _ = be.solve(prob)
                         r["solve"].append(_pc() - t0)
-                        answers.append((x.copy(), status))
-                for prob, x_ref, (x, status) in zip(probs[blk], ref[blk], answers, strict=True):
+                        answers.append(None if x is None else x.copy())
+                for prob, x_ref, x in zip(probs[blk], ref[blk], answers, strict=True):
                     r["problems"] += 1
-                    if status != SOLVED:
+                    if x is None:
                         r["failures"] += 1
                         continue
-                    r["viol"] = max(r["viol"], max_violation(x, *prob[2:]))
+                    r["viol"] = max(r["viol"], check_solution(prob, x, TOL)[1])
                     if x_ref is not None:
                         r["dq"] = max(r["dq"], float(np.abs(x[:nq] - x_ref[:nq]).max()))
     out = {}

@@ -1,6 +1,6 @@
-"""The filter's fast QP paths (filters.qp_backends behind FilterConfig.solver) against the
-qpsolvers path, on states recorded from closed-loop runs of the environment (no timing here:
-the figures are scripts/benchmark.py's job)."""
+"""The filter's fast QP paths (filters.solvers' own-API backends behind FilterConfig.solver)
+against the qpsolvers path, on states recorded from closed-loop runs of the environment (no
+timing here: the figures are scripts/benchmark.py's job)."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import warnings
 import numpy as np
 import pytest
 
-from filters import SOLVER_BACKENDS, FilterConfig, SafetyFilter
-from filters.qp_backends import FilterQPBackend
+from filters import FilterConfig, SafetyFilter, available_backends, make_backend
 from filters.recording import record
+from filters.solvers.base import ShapedBackend
 
 TOL = 1e-6
 
@@ -49,12 +49,12 @@ def test_fast_path_filter_gives_the_reference_commands(fast, recordings):
 def test_fast_path_solves_the_recorded_problems_like_qpsolvers(fast, recordings):
     """Every recorded QP through the fast path and through qpsolvers with the same solver: the
     same q_dot wherever qpsolvers finds one; the fast path finds one for every problem (PIQP
-    through qpsolvers does not on the tank-at-floor problems: see _cap_redundant_rows)."""
+    through qpsolvers does not on the tank-at-floor problems: see cap_redundant_rows)."""
     import qpsolvers
 
     solver = fast.split("-")[0]
-    fast_be = SOLVER_BACKENDS[fast]({})
-    qps_be = SOLVER_BACKENDS[f"qpsolvers:{solver}"]({})
+    fast_be = make_backend(fast)
+    qps_be = make_backend(f"qpsolvers:{solver}")
     compared = 0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -80,15 +80,15 @@ def test_recorded_problems_exercise_the_rows(recordings):
 
 def test_default_solver_is_a_fast_path():
     cfg = FilterConfig()
-    assert cfg.solver in SOLVER_BACKENDS
-    assert isinstance(SafetyFilter(cfg).backend, FilterQPBackend)
+    assert cfg.solver in available_backends()
+    assert isinstance(SafetyFilter(cfg).backend, ShapedBackend)
 
 
 @pytest.mark.parametrize("name", ["piqp", "daqp", "daqp-soft", "proxqp"])
 def test_fast_paths_one_option_away(name):
-    assert isinstance(SafetyFilter(solver=name).backend, FilterQPBackend)
+    assert isinstance(SafetyFilter(solver=name).backend, ShapedBackend)
     backend = SafetyFilter(solver=f"qpsolvers:{name.split('-')[0]}").backend
-    assert not isinstance(backend, FilterQPBackend)
+    assert not isinstance(backend, ShapedBackend)
 
 
 def test_unknown_fast_path_option_raises():

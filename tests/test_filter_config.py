@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from filters import FilterConfig, FilterConfigError, SinusoidalGains
-from filters.qp import check_solver_options
+from filters.solvers import unknown_options
 
 
 def test_paper_defaults():
@@ -74,8 +74,8 @@ def test_hard_rows_allowed_with_inf_weight():
 
 def test_piqp_option_names_exist():
     """qpsolvers drops unknown PIQP settings silently: the names we accept must be real ones."""
-    assert check_solver_options("piqp", {"eps_abs": 1e-9, "max_iter": 50}) == []
-    assert check_solver_options("piqp", {"eps_absolute": 1e-9}) == ["eps_absolute"]
+    assert unknown_options("piqp", {"eps_abs": 1e-9, "max_iter": 50}) == []
+    assert unknown_options("piqp", {"eps_absolute": 1e-9}) == ["eps_absolute"]
     FilterConfig(solver="piqp", solver_options={"eps_abs": 1e-9})
 
 

@@ -9,7 +9,7 @@ import pytest
 import qpsolvers
 from helpers import Q_HOME, WIDE, cartesian_state, ur10e_state
 
-from filters import FilterConfig, QPLayout, SafetyFilter, check_solution
+from filters import FilterConfig, QPLayout, QpsolversBackend, SafetyFilter, check_solution
 from filters import _kernels as K
 
 CODES = {
@@ -62,15 +62,20 @@ def test_recorded_problems_cover_active_rows():
     assert active["obstacle"] > 10 and active["slack"] > 0
 
 
+#: ProxQP through qpsolvers at the defaults of filters.solvers.DEFAULT_OPTIONS (tight, made for
+#: the own-API backend, which caps the redundant rows first) stops at its iteration limit on 54
+#: of these 120 problems; at its own limit (10_000), eps_abs 1e-9 and without the duality-gap
+#: test it solves all of them (measured)
+LOOSE = {"proxqp": {"eps_abs": 1e-9, "check_duality_gap": False, "max_iter": 10_000}}
+
+
 @pytest.mark.filterwarnings("ignore:Converted matrix")  # clarabel wants sparse input
 @pytest.mark.parametrize("solver", ["piqp", "daqp", "quadprog", "proxqp", "clarabel"])
 def test_solvers_agree_within_residual_tolerance(solver):
     if solver not in qpsolvers.available_solvers:
         pytest.skip(f"{solver} not installed")
-    from filters.qp import QpsolversBackend
-
     ref = QpsolversBackend("daqp")
-    backend = QpsolversBackend(solver)
+    backend = QpsolversBackend(solver, LOOSE.get(solver))
     for prob in PROBLEMS:
         x, _ = backend.solve(prob)
         status, viol = check_solution(prob, x, RESIDUAL_TOL)
@@ -82,8 +87,6 @@ def test_solvers_agree_within_residual_tolerance(solver):
 @pytest.mark.filterwarnings("ignore")
 def test_an_inaccurate_solver_is_caught_by_the_check():
     """OSQP stops short of the tolerance on many of these problems: never accepted as solved."""
-    from filters.qp import QpsolversBackend
-
     backend = QpsolversBackend("osqp")
     for prob in PROBLEMS[::10]:
         x, _ = backend.solve(prob)
@@ -180,8 +183,6 @@ def test_a_failed_solve_gives_zero_velocity_and_a_reported_fault(kind, status):
 
 
 def test_an_exception_in_the_solver_is_a_fault_not_a_crash():
-    from filters.qp import QpsolversBackend
-
     class Raising(QpsolversBackend):
         def solve(self, problem):
             try:

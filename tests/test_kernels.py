@@ -10,6 +10,7 @@ import pickle
 
 import numpy as np
 import pytest
+import qpsolvers
 from helpers import (
     Q_HOME,
     assert_same_step,
@@ -29,7 +30,10 @@ from filters import (
     dls_solve,
 )
 from filters.admittance import _inverse_apply
-from filters.qp_backends import DaqpBackend, PiqpBackend, _cap_redundant_rows, max_violation
+from filters.qp import check_solution
+from filters.solvers.daqp import DaqpBackend
+from filters.solvers.piqp import PiqpBackend
+from filters.solvers.proxqp import cap_redundant_rows
 
 BUILD, FINISH, DAQP_INPUTS, PIQP_REDUCE, PIQP_EXPAND = _kernels.kernels()[:5]
 
@@ -125,11 +129,44 @@ def test_inverse_apply_equals_dls_solve(seed):
     assert _inverse_apply(np.eye(6) * 1e-3, np.ones(6), 0.0, out)  # no threshold
 
 
-@pytest.mark.parametrize("scale_rows", [True, False, [14], [3, 4, 5], [1, 7, 9]], ids=str)
-def test_daqp_inputs_equal_the_numpy_reference(scale_rows):
+def _daqp_buffers(n, m, mode):
+    """``_daqp_inputs``' arguments after the QP: ``mode`` (m,), the scaled rows, bupper,
+    blower, the last P (as a DaqpBackend sets them up)."""
+    bl = np.zeros(n + m)
+    bl[n:] = -1e30
+    return (
+        np.asarray(mode, dtype=np.int64),
+        np.zeros((m, n)),
+        np.zeros(n + m),
+        bl,
+        np.full(n * n + 1, np.nan),
+    )
+
+
+def _daqp_inputs_oracle(G, h, lb, ub, mode):
+    """``_daqp_inputs`` in numpy (the oracle): the rows to pass, bupper, blower."""
+    s = np.sqrt(np.einsum("ij,ij->i", G, G))
+    always = mode == 1
+    if_bad = (mode == 2) & ~((1e-3 <= s) & (s <= 1e3)) & (s > 0.0)
+    Gs, hs = G.copy(), h.copy()
+    s1 = np.maximum(s, 1e-150)
+    Gs[always] = G[always] / s1[always, None]
+    hs[always] = h[always] / s1[always]
+    Gs[if_bad] = G[if_bad] * (1.0 / s[if_bad])[:, None]
+    hs[if_bad] = np.minimum(h[if_bad], 1e30) / s[if_bad]
+    bu = np.r_[np.minimum(ub, 1e30), np.minimum(hs, 1e30)]
+    bl = np.r_[np.maximum(lb, -1e30), np.full(h.size, -1e30)]
+    return Gs, bu, bl
+
+
+@pytest.mark.parametrize("rows", [True, False, [14], [3, 4, 5], [1, 7, 9]], ids=str)
+def test_daqp_inputs_equal_the_numpy_oracle(rows):
+    """Every row scaled, none, a single one if badly scaled, some rows always."""
     rng = np.random.default_rng(1)
     n, m = 20, 15
-    fast, ref = DaqpBackend(n, m, scale_rows=scale_rows), DaqpBackend(n, m, scale_rows=scale_rows)
+    mode = np.zeros(m, dtype=np.int64)
+    mode[np.arange(m) if rows is True else rows or []] = 2 if rows == [14] else 1
+    mode, Gs, bu, bl, P_last = _daqp_buffers(n, m, mode)
     for k in range(60):
         G = rng.normal(size=(m, n)) * 10.0 ** rng.uniform(-6, 6, (m, 1))
         G[k % m] = 0.0 if k % 3 == 0 else G[k % m]
@@ -138,42 +175,40 @@ def test_daqp_inputs_equal_the_numpy_reference(scale_rows):
         lb = np.where(rng.random(n) < 0.3, -np.inf, -rng.random(n))
         ub = np.where(rng.random(n) < 0.3, np.inf, rng.random(n))
         P = np.diag(rng.uniform(1, 3, n))
-        bl_before = fast._blower.copy()
-        flags = DAQP_INPUTS(
-            G, h, lb, ub, fast._row_mode, fast._G, fast._bupper, fast._blower, P, fast._P_last
-        )
-        G_ref = ref._inputs_numpy(G, h, lb, ub)
+        bl_before = bl.copy()
+        flags = DAQP_INPUTS(G, h, lb, ub, mode, Gs, bu, bl, P, P_last)
+        G_ref, bu_ref, bl_ref = _daqp_inputs_oracle(G, h, lb, ub, mode)
         scaled = flags & _kernels.DAQP_SCALED
-        np.testing.assert_allclose(fast._G if scaled else G, G_ref, rtol=1e-14, atol=0)
-        np.testing.assert_allclose(fast._bupper, ref._bupper, rtol=1e-14, atol=0)
-        np.testing.assert_array_equal(fast._blower, ref._blower)
-        assert bool(flags & _kernels.DAQP_NEW_BL) == (bl_before.tobytes() != fast._blower.tobytes())
+        np.testing.assert_allclose(Gs if scaled else G, G_ref, rtol=1e-14, atol=0)
+        np.testing.assert_allclose(bu, bu_ref, rtol=1e-14, atol=0)
+        np.testing.assert_array_equal(bl, bl_ref)
+        assert bool(flags & _kernels.DAQP_NEW_BL) == (bl_before.tobytes() != bl.tobytes())
         assert flags & _kernels.DAQP_NEW_H  # a new P every time
-        np.testing.assert_array_equal(fast._P_last[:-1], P.ravel())
-        assert fast._P_last[-1] == 1.0
+        np.testing.assert_array_equal(P_last[:-1], P.ravel())
+        assert P_last[-1] == 1.0
 
 
 def test_daqp_inputs_flags_what_changed():
     n, m = 5, 3
-    be = DaqpBackend(n, m)
+    mode, Gs, bu, bl, P_last = _daqp_buffers(n, m, np.ones(m))
     rng = np.random.default_rng(0)
     G, h = rng.normal(size=(m, n)), np.ones(m)
     lb, ub = -np.ones(n), np.ones(n)
     P = np.diag(rng.uniform(1, 3, n))
-    args = (G, h, lb, ub, be._row_mode, be._G, be._bupper, be._blower)
+    args = (G, h, lb, ub, mode, Gs, bu, bl)
     new = _kernels.DAQP_NEW_H | _kernels.DAQP_NEW_BL
-    assert DAQP_INPUTS(*args, P, be._P_last) & new == new  # the first call: everything new
-    assert DAQP_INPUTS(*args, P, be._P_last) & new == 0
+    assert DAQP_INPUTS(*args, P, P_last) & new == new  # the first call: everything new
+    assert DAQP_INPUTS(*args, P, P_last) & new == 0
     P[1, 1] = -0.0 if P[1, 1] == 0.0 else 0.0  # another value, or 0.0 -> -0.0: another bit
-    assert DAQP_INPUTS(*args, P, be._P_last) & new == _kernels.DAQP_NEW_H
+    assert DAQP_INPUTS(*args, P, P_last) & new == _kernels.DAQP_NEW_H
     lb[2] = -0.5
-    assert DAQP_INPUTS(*args, P, be._P_last) & new == _kernels.DAQP_NEW_BL
+    assert DAQP_INPUTS(*args, P, P_last) & new == _kernels.DAQP_NEW_BL
     P[0, 1] = P[1, 0] = 1e-3  # not diagonal: always passed
     for _ in range(2):
-        assert DAQP_INPUTS(*args, P, be._P_last) & new == _kernels.DAQP_NEW_H
+        assert DAQP_INPUTS(*args, P, P_last) & new == _kernels.DAQP_NEW_H
     P[0, 1] = P[1, 0] = -0.0  # diagonal again, but other bits than last time
-    assert DAQP_INPUTS(*args, P, be._P_last) & new == _kernels.DAQP_NEW_H
-    assert DAQP_INPUTS(*args, P, be._P_last) & new == 0
+    assert DAQP_INPUTS(*args, P, P_last) & new == _kernels.DAQP_NEW_H
+    assert DAQP_INPUTS(*args, P, P_last) & new == 0
 
 
 @pytest.mark.parametrize("warm_start", [False, True])
@@ -183,8 +218,12 @@ def test_daqp_skips_an_unchanged_p_bit_for_bit(warm_start):
     rng = np.random.default_rng(3)
     P, q, G, h, lb, ub, _ = _filter_qp(rng)
     m, nx = G.shape
-    be = DaqpBackend(nx, m, scale_rows=[m - 1], warm_start=warm_start)  # the filter's
-    buf = DaqpBackend(nx, m, scale_rows=[m - 1])  # the reference's inputs
+    problem = qpsolvers.Problem(P, q, G, h, None, None, lb, ub)  # the arrays, changed in place
+    be = DaqpBackend(warm_start=warm_start)  # the filter's: its one hard row scaled if bad
+    be.prepare(problem)
+    mode = np.zeros(m, dtype=np.int64)
+    mode[-1] = 2
+    buf = _daqp_buffers(nx, m, mode)  # the reference's inputs
     import daqp
 
     ref = daqp.Model()
@@ -206,18 +245,17 @@ def test_daqp_skips_an_unchanged_p_bit_for_bit(warm_start):
         h[6:12] = np.abs(h[6:12]) + 1.0
         h[-1] = abs(h[-1])
         n_skipped += be._P_last[:-1].tobytes() == P.tobytes()
-        x, status = be.solve(P, q, G, h, lb, ub)
+        x, _ = be.solve(problem)
+        status = be.last_status
         # the reference: the same inputs, every one of them passed every step
-        flags = DAQP_INPUTS(
-            G, h, lb, ub, buf._row_mode, buf._G, buf._bupper, buf._blower, P, buf._P_last
-        )
-        Gd = buf._G if flags & _kernels.DAQP_SCALED else G
+        flags = DAQP_INPUTS(G, h, lb, ub, *buf[:4], P, buf[4])
+        Gd = buf[1] if flags & _kernels.DAQP_SCALED else G
         sense = np.zeros(nx + m, dtype=np.intc)
         if ref_ready:
             kw = {} if warm_start else {"sense": sense}
-            flag = ref.update(H=P, f=q, A=Gd, bupper=buf._bupper, blower=buf._blower, **kw)
+            flag = ref.update(H=P, f=q, A=Gd, bupper=buf[2], blower=buf[3], **kw)
         else:
-            flag, _ = ref.setup(P, q, Gd, buf._bupper, buf._blower, sense)
+            flag, _ = ref.setup(P, q, Gd, buf[2], buf[3], sense)
             ref.settings = be.options
             ref_ready = flag >= 0
         if flag < 0:
@@ -262,25 +300,23 @@ def _filter_qp(rng, n_q=6, k=7):
 def test_piqp_reduction_keeps_the_solution(seed):
     """Rows implied by the bounds dropped with their slacks: the same solution as the full
     QP (quadprog, exact active set), and the kernel drops exactly the rows the numpy bound of
-    _cap_redundant_rows proves implied."""
-    import qpsolvers
-
+    cap_redundant_rows proves implied."""
     rng = np.random.default_rng(seed)
     dropped = 0
     for _ in range(30):
         P, q, G, h, lb, ub, rows = _filter_qp(rng)
         m, nx = G.shape
-        be = PiqpBackend(nx, m, slack_rows=rows)
-        x, status = be.solve(P, q, G, h, lb, ub)
+        be = PiqpBackend()
+        problem = qpsolvers.Problem(P, q, G, h, None, None, lb, ub)
+        x, status = be.solve(problem)
         assert status == "solved"
         x_ref = qpsolvers.solve_qp(P, q, G, h, lb=lb, ub=ub, solver="quadprog")
         np.testing.assert_allclose(x[:6], x_ref[:6], atol=1e-6)
-        assert max_violation(x, G, h, lb, ub) <= 1e-6
+        assert check_solution(problem, x, 1e-6)[0] == "solved"
         Gq = G.copy()
         Gq[:, 6:] = 0.0  # the rows without their own slack
         box_max = (
-            _cap_redundant_rows(Gq, np.full(m, np.inf), lb, ub, np.empty(G.shape), np.empty(m))
-            - 1.0
+            cap_redundant_rows(Gq, np.full(m, np.inf), lb, ub, np.empty(G.shape), np.empty(m)) - 1.0
         )  # max over the box of G_i x
         nr, mr = be._dims
         kept = set(be._rows[:mr].tolist())
@@ -294,7 +330,9 @@ def test_piqp_reduction_keeps_a_slack_that_is_not_pure():
     rng = np.random.default_rng(5)
     P, q, G, h, lb, ub, rows = _filter_qp(rng)
     q[6 + 7] = 1.0  # the first joint-limit slack now has a linear cost: it must stay
-    be = PiqpBackend(G.shape[1], G.shape[0], slack_rows=rows)
+    problem = qpsolvers.Problem(P, q, G, h, None, None, lb, ub)
+    be = PiqpBackend()
+    be.prepare(problem)
     PIQP_REDUCE(
         P,
         q,
@@ -312,7 +350,7 @@ def test_piqp_reduction_keeps_a_slack_that_is_not_pure():
         be._cols,
         be._rows,
     )
-    _, status = be.solve(P, q, G, h, lb, ub)
+    _, status = be.solve(problem)
     assert status == "solved" and 7 in be._rows[: be._dims[1]]
 
 
@@ -392,7 +430,8 @@ def test_piqp_expand_rebuilds_the_slacks():
     rng = np.random.default_rng(9)
     P, q, G, h, lb, ub, rows = _filter_qp(rng)
     m, nx = G.shape
-    be = PiqpBackend(nx, m, slack_rows=rows)
+    be = PiqpBackend()
+    be.prepare(qpsolvers.Problem(P, q, G, h, None, None, lb, ub))
     nr, mr = PIQP_REDUCE(
         P,
         q,

@@ -16,8 +16,7 @@ import pytest
 
 from envs.scenarios import make_scenario
 from envs.trajectories import ObstacleTrajectory, Static
-from filters import SOLVER_BACKENDS
-from filters.qp import QpsolversBackend
+from filters import SOLVER_BACKENDS, QpsolversBackend
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,8 +84,8 @@ def test_obstacle_in_conflict_with_joint_limits(monitored):
 
 # ---------------------------------------------------------------- case 12
 class FakeSolver:
-    """A backend that fails in a chosen way (see ``filters.qp``: ``solve(problem) -> (x, status)``,
-    registered by name in ``SOLVER_BACKENDS``: the injection point for tests and fast paths)."""
+    """A backend that fails in a chosen way (``filters.solvers``' protocol: ``solve(problem) ->
+    (x | None, status)``, registered by name in ``SOLVER_BACKENDS``: the injection point)."""
 
     def __init__(self, kind):
         self.kind = kind
