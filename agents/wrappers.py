@@ -16,6 +16,11 @@ key                               over the inner steps
 ``tank_energy``                   min [J] (worst); ``tank_energy_last`` the last inner step's;
                                   ``tank_energy_mean`` the mean
 ``obstacle_distance``             min [m] (worst); ``obstacle_distance_last`` the last one's
+``human_distance``                min [m] (worst); ``human_distance_last`` the last one's;
+                                  ``human_closest_region`` and ``human_closing_speed``
+                                  those of its inner step (the closest approach)
+``human_region_distance``         per region, min [m]
+``human_max_relative_speed``      max [m/s]
 ``cbf``                           per row, min of h (worst)
 ``slack``                         per row, max (worst)
 ``violation``                     per row, any
@@ -58,7 +63,10 @@ from agents.causes import CAUSES
 __all__ = ["ActionRepeat", "qp_failed"]
 
 _SUM_KEYS = ("cost",)
-_MIN_KEYS = ("tank_energy", "obstacle_distance")
+_MIN_KEYS = ("tank_energy", "obstacle_distance", "human_distance")
+_MAX_KEYS = ("human_max_relative_speed",)
+#: taken from the inner step of the smallest ``human_distance`` (the closest approach)
+_AT_CLOSEST_HUMAN_KEYS = ("human_closest_region", "human_closing_speed")
 _ANY_KEYS = ("human_active", "action_clipped", "passivity_active")
 _QP_OK = {"solved", "optimal", "success", "ok", "passthrough", "pass_through", "pass-through"}
 
@@ -71,6 +79,32 @@ def qp_failed(status: Any) -> bool:
         return not bool(status)
     s = str(status).lower()
     return s not in _QP_OK and not s.startswith(("solved", "optimal"))
+
+
+def _reduce(k: str, vals: list[Any], out: dict[str, Any]) -> None:
+    """Put the aggregate of key ``k``'s inner-step values ``vals`` into ``out`` (the module
+    docstring's table; the keys it does not name keep the last step's value)."""
+    if k in _SUM_KEYS or k.startswith("reward_"):
+        out[k] = float(np.sum(vals))
+    elif k in _MIN_KEYS:
+        out[k] = float(np.min(vals))
+        out[f"{k}_last"] = float(vals[-1])
+        if k == "tank_energy":
+            out["tank_energy_mean"] = float(np.mean(vals))
+    elif k in _MAX_KEYS:
+        out[k] = float(np.max(vals))
+    elif k in _ANY_KEYS:
+        out[k] = bool(np.any(vals))
+    elif k in ("cbf", "slack", "violation", "human_region_distance") and all(
+        isinstance(v, dict) for v in vals
+    ):
+        names = set().union(*vals)
+        per_name = {n: [v[n] for v in vals if n in v] for n in names}
+        if k == "violation":
+            out[k] = {n: bool(np.any(x)) for n, x in per_name.items()}
+        else:  # slack: the worst is the largest; cbf, distances: the smallest
+            worst = np.max if k == "slack" else np.min
+            out[k] = {n: float(worst(x)) for n, x in per_name.items()}
 
 
 class ActionRepeat(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -118,24 +152,10 @@ class ActionRepeat(gym.Wrapper, gym.utils.RecordConstructorArgs):
         out: dict[str, Any] = dict(infos[-1])
         keys = set().union(*infos)
         for k in keys:
-            vals = [i[k] for i in infos if k in i]
-            if k in _SUM_KEYS or k.startswith("reward_"):
-                out[k] = float(np.sum(vals))
-            elif k in _MIN_KEYS:
-                out[k] = float(np.min(vals))
-                out[f"{k}_last"] = float(vals[-1])
-                if k == "tank_energy":
-                    out["tank_energy_mean"] = float(np.mean(vals))
-            elif k in _ANY_KEYS:
-                out[k] = bool(np.any(vals))
-            elif k in ("cbf", "slack", "violation") and all(isinstance(v, dict) for v in vals):
-                names = set().union(*vals)
-                if k == "cbf":
-                    out[k] = {n: float(np.min([v[n] for v in vals if n in v])) for n in names}
-                elif k == "slack":
-                    out[k] = {n: float(np.max([v[n] for v in vals if n in v])) for n in names}
-                else:
-                    out[k] = {n: bool(np.any([v[n] for v in vals if n in v])) for n in names}
+            _reduce(k, [i[k] for i in infos if k in i], out)
+        if "human_distance" in keys:
+            closest = infos[int(np.argmin([i.get("human_distance", np.inf) for i in infos]))]
+            out.update({k: closest[k] for k in _AT_CLOSEST_HUMAN_KEYS if k in closest})
         costs = [float(i.get("cost", 0.0)) for i in infos]
         out["n_cost_steps"] = int(np.sum(np.asarray(costs) > 0.0))
         if "violation_cause" in keys:

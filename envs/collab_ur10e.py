@@ -330,7 +330,10 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
     ``human_region_distance`` (dict: that minimum per body region of ``envs.person.REGIONS``) and
     ``human_max_relative_speed`` [m/s] (the largest closing speed, over every pair of a robot and
     a person's capsule left in, of the pair's closest points along their separation, 0 if none
-    approaches).
+    approaches); and of the capsule nearest the robot (the one of ``human_distance``), its
+    region, ``human_closest_region``, and its closing speed, ``human_closing_speed`` [m/s] (its
+    largest over the robot's capsules, 0 if it does not approach): what a contact there would
+    be, for an energy estimate (ISO/TS 15066 A.3.2: ``E = mu v^2 / 2``).
 
     ## Arguments
     | argument | default | meaning |
@@ -567,6 +570,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._human_distance = math.inf
         self._human_speed = 0.0
         self._human_region_distance: dict[str, float] = {}
+        self._human_closest = 0  # the capsule of the smallest distance (the guiding ones left out)
         self._v_human_args: tuple | None = None  # bound by the first _update_human
 
     # ------------------------------------------------------------------------------------------
@@ -1080,6 +1084,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             )
         self._human_distance, self._human_speed = self._k.human_distances(*args)
         self._human_region_distance = dict(zip(REGIONS, self._h_region_dist.tolist(), strict=True))
+        self._human_closest = int(np.argmin(np.where(self._h_guiding, np.inf, self._h_dist)))
 
     def _tcp_jacobian(self) -> np.ndarray:
         """TCP Jacobian (6, 6) of the current kinematics, computed once per step."""
@@ -1190,4 +1195,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             info["human_distance"] = d_h
             info["human_region_distance"] = dict(self._human_region_distance)
             info["human_max_relative_speed"] = self._human_speed
+            j = self._human_closest
+            info["human_closest_region"] = str(self._h_regions[j])
+            info["human_closing_speed"] = max(float(self._h_speed[j]), 0.0)
         return info

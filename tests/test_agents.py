@@ -231,6 +231,31 @@ def test_action_repeat_aggregates_an_env_without_the_filter():
     assert info["n_qp_failures"] == 0 and info["obstacle_distance"] == 0.1
 
 
+def test_action_repeat_keeps_the_persons_closest_approach():
+    def person(d, region, v, top, head):
+        return {
+            "cost": 0.0,
+            "human_distance": d,
+            "human_closest_region": region,
+            "human_closing_speed": v,
+            "human_max_relative_speed": top,
+            "human_region_distance": {"head": head, "hand": d},
+        }
+
+    infos = [
+        person(0.5, "hand", 0.1, 0.3, 0.9),
+        person(0.2, "torso", 0.4, 0.5, 0.7),
+        person(0.3, "hand", 0.6, 0.8, 0.8),
+    ]
+    env = ActionRepeat(_StandIn(infos), repeat=3)
+    env.reset()
+    info = env.step(np.zeros(6, np.float32))[-1]
+    assert info["human_distance"] == 0.2 and info["human_distance_last"] == 0.3
+    assert info["human_closest_region"] == "torso" and info["human_closing_speed"] == 0.4
+    assert info["human_max_relative_speed"] == 0.8
+    assert info["human_region_distance"] == {"head": 0.7, "hand": 0.2}
+
+
 def test_action_repeat_rejects_a_repeat_below_one():
     with pytest.raises(ValueError, match="repeat must be an integer >= 1"):
         ActionRepeat(_StandIn([{}]), repeat=0)

@@ -338,6 +338,22 @@ def test_info_carries_the_person_metrics_and_cost_counts_them():
         ]
 
 
+def test_the_closest_capsule_gives_the_region_and_closing_speed_of_the_closest_approach():
+    env = gym.make("CollabUR10e-v0", scenario="human_walkby")
+    env.reset(seed=1)
+    u = env.unwrapped
+    seen = set()
+    for _ in range(2500):
+        _, _, _, _, info = env.step(ZERO)
+        region = info["human_closest_region"]
+        assert info["human_region_distance"][region] == info["human_distance"]
+        j = int(np.argmin(np.where(u._h_guiding, np.inf, u._h_dist)))
+        assert info["human_closing_speed"] == max(u._h_speed[j], 0.0)
+        assert 0.0 <= info["human_closing_speed"] <= info["human_max_relative_speed"]
+        seen.add(region)
+    assert len(seen) >= 2  # the walker's torso, arms and hands pass by in turn
+
+
 def test_walker_closing_speed_is_its_walking_speed_towards_a_still_robot():
     """With the robot holding still, the closing speed is the person's own speed along the
     separation: at most the walking speed plus the arm swing's."""
