@@ -100,6 +100,12 @@ class SafetyPanel(gym.Wrapper, gym.utils.RecordConstructorArgs):
             second.append(
                 (f"obstacle {d:.3f} m" + (" < D_min" if inside else ""), _RED if inside else _GREEN)
             )
+        if "human_distance" in i:  # a person in the scene
+            d = float(i["human_distance"])
+            inside = d < self.safety_distance
+            region = str(i.get("human_closest_region", "")).replace("_", " ")
+            text = f"   person {d:.3f} m" + (f" ({region})" if region else "")
+            second.append((text + (" < D_min" if inside else ""), _RED if inside else _GREEN))
         if "tank_energy" in i:
             second.append((f"   tank {float(i['tank_energy']):.3f} J", _WHITE))
         if "n_interventions" in i and "n_inner_steps" in i and "tank_energy" in i:

@@ -108,6 +108,14 @@ def test_safety_panel_shows_the_figures():
     }
     text = " ".join(t for line in env.panel_lines() for t, _ in line)
     assert "tank 0.500 J" in text and "filter ON  (3/10)" in text and "D_min" not in text
+    assert "person" not in text
+    env._info = {
+        "obstacle_distance": 0.4,
+        "human_distance": 0.12,
+        "human_closest_region": "upper_arm",
+    }
+    text = " ".join(t for line in env.panel_lines() for t, _ in line)
+    assert "person 0.120 m (upper arm) < D_min" in text
     frame = env.render()
     assert frame.shape[1] == 64 and frame.shape[0] > 48
     assert (frame[:48] == env.env.render()).all()  # the scene itself untouched
