@@ -2,7 +2,7 @@
 
     python -m scripts.demo [--scenario default] [--seed 5] [--seconds 10] [--policy goal_p]
                            [--no-compare] [--no-filter] [--render out.png]
-                           [--video DIR] [--gif out.gif]
+                           [--video DIR] [--gif out.gif] [--figure out.png]
 
 The nominal policy (default ``goal_p``: a Cartesian P-controller of the TCP towards the goal
 through a damped pseudo-inverse, ``agents.policies``) knows nothing of the obstacle, the operator
@@ -15,8 +15,10 @@ the policy alone cuts through the obstacle's safety zone on its way to the goal.
 ``--video DIR`` records each run, at real time with a panel of the obstacle distance, the tank
 energy and the filter's interventions, as ``DIR/with_filter-episode-0.mp4`` and
 ``DIR/without_filter-episode-0.mp4`` (needs moviepy: the ``video`` extra); ``--gif`` puts the runs
-side by side in a small GIF. Without a display, rendering picks ``MUJOCO_GL`` itself (egl, then
-osmesa). Bad input: one line on stderr, exit code 2.
+side by side in a small GIF; ``--figure`` plots the runs' distances (to the obstacle, and to each
+body region of the person in the ``human_*`` scenarios) and tank energy. Without a display,
+rendering picks ``MUJOCO_GL`` itself (egl, then osmesa). Bad input: one line on stderr, exit
+code 2.
 """
 
 from __future__ import annotations
@@ -84,6 +86,8 @@ def run(
     )
     n, ret, cost, human_steps = 0, 0.0, 0.0, 0
     min_d, max_f, min_tank, t_success = np.inf, 0.0, np.inf, None
+    min_person = np.inf  # without a person: stays inf
+    trace: dict[str, list] = {"t": [], "obstacle": [], "tank": [], "person": []}
     t0 = time.perf_counter()
     while True:
         a, _ = pol.predict(obs)
@@ -96,6 +100,11 @@ def run(
         max_f = max(max_f, f)
         min_tank = min(min_tank, info.get("tank_energy", np.inf))
         human_steps += info["human_active"]
+        min_person = min(min_person, info.get("human_distance", np.inf))
+        trace["t"].append(n * u.dt)
+        trace["obstacle"].append(info["obstacle_distance"])
+        trace["tank"].append(info.get("tank_energy", np.nan))
+        trace["person"].append(info.get("human_region_distance", {}))
         if info["is_success"] and t_success is None:
             t_success = n * u.dt
         if n % 500 == 0 or term or trunc:
@@ -105,10 +114,11 @@ def run(
                 if use_filter
                 else ""
             )
+            person = f"  person {info['human_distance']:.3f} m" if "human_distance" in info else ""
             print(
                 f"  t = {n * u.dt:6.3f} s  goal {info['distance_to_goal']:.3f} m  obstacle "
-                f"{info['obstacle_distance']:.3f} m  cost {info['cost']:.0f}  |F| {f:6.1f} N  "
-                f"operator {'on ' if info['human_active'] else 'off'}{extra}"
+                f"{info['obstacle_distance']:.3f} m{person}  cost {info['cost']:.0f}  |F| "
+                f"{f:6.1f} N  operator {'on ' if info['human_active'] else 'off'}{extra}"
             )
         if term or trunc:
             break
@@ -125,6 +135,8 @@ def run(
         "return": ret,
         "cost_steps": cost,
         "min_obstacle_distance": min_d,
+        "min_person_distance": min_person,
+        "safety_distance": sc.safety_distance,
         "max_force": max_f,
         "min_tank": min_tank,
         "t_success": t_success,
@@ -133,7 +145,9 @@ def run(
     print(
         f"  end: {end} after {n} steps ({n * u.dt:.2f} s); return {ret:.1f}; goal reached at "
         f"{'-' if t_success is None else f'{t_success:.2f} s'}; min obstacle distance "
-        f"{min_d:.3f} m (D_min {sc.safety_distance} m); cost steps {cost:.0f}; max |F| "
+        f"{min_d:.3f} m (D_min {sc.safety_distance} m)"
+        + (f"; min person distance {min_person:.3f} m" if np.isfinite(min_person) else "")
+        + f"; cost steps {cost:.0f}; max |F| "
         f"{max_f:.1f} N; operator active {human_steps * u.dt:.2f} s"
         + (f"; min tank {min_tank:.3f} J" if use_filter else "")
         + f"; {n / wall:.0f} steps/s"
@@ -145,7 +159,42 @@ def run(
         print(f"  last frame written to {render}")
     env.close()
     info["summary"] = summary
+    info["trace"] = trace
     return info
+
+
+def plot_runs(path: str, runs: list[dict]) -> None:
+    """The runs' traces, one column each: the obstacle's and each body region's distance (with
+    a person), and the tank energy."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    safety_distance = runs[0]["summary"]["safety_distance"]
+    fig, ax = plt.subplots(2, len(runs), figsize=(6 * len(runs), 6), sharex=True, squeeze=False)
+    for col, info in enumerate(runs):
+        tr, s = info["trace"], info["summary"]
+        a = ax[0, col]
+        far = min(tr["obstacle"]) > 1.2  # a scene whose obstacle is parked away
+        label = "obstacle (> 1.2 m)" if far else "obstacle"
+        a.plot(tr["t"], tr["obstacle"], color="k", lw=1.2, label=label)
+        for region in tr["person"][0] if tr["person"] and tr["person"][0] else ():
+            a.plot(tr["t"], [d[region] for d in tr["person"]], lw=1, label=region.replace("_", " "))
+        a.axhline(safety_distance, color="r", ls="--", lw=1, label=f"D_min = {safety_distance} m")
+        a.set(ylabel="distance [m]", ylim=(0, 1.2))
+        a.set_title(f"{'with' if s['filter'] else 'without'} the filter: {s['end']}, "
+                    f"{s['cost_steps']:.0f} cost steps")  # fmt: skip
+        a.legend(loc="upper right", fontsize=8, ncol=2)
+        ax[1, col].plot(tr["t"], tr["tank"], color="tab:green")
+        ax[1, col].set(xlabel="time [s]", ylabel="tank energy [J]")
+        if not s["filter"]:
+            ax[1, col].text(
+                0.5, 0.5, "no tank: filter off", ha="center", transform=ax[1, col].transAxes
+            )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def _gif_crop(frame: np.ndarray, scene_height: int = 480) -> np.ndarray:
@@ -174,6 +223,9 @@ def build_parser() -> Parser:
     ap.add_argument(
         "--gif", default=None, metavar="PATH", help="the runs side by side as a small GIF"
     )
+    ap.add_argument(
+        "--figure", default=None, metavar="PATH", help="the runs' distances and tank as a PNG"
+    )
     return ap
 
 
@@ -181,7 +233,7 @@ def _check_args(args) -> None:
     """Every check that needs no simulation, before anything runs or is written."""
     if not 0 < args.seconds <= 3600:
         raise UsageError(f"--seconds must be in (0, 3600], got {args.seconds}")
-    for opt, path in (("--render", args.render), ("--gif", args.gif)):
+    for opt, path in (("--render", args.render), ("--gif", args.gif), ("--figure", args.figure)):
         if path is not None and not Path(path).resolve().parent.is_dir():
             raise UsageError(f"{opt}: the directory of {path!r} does not exist")
     if args.video is not None and Path(args.video).exists() and not Path(args.video).is_dir():
@@ -212,12 +264,14 @@ def main(argv=None) -> list[dict]:
     modes = [False] if args.no_filter else [True] if args.no_compare else [True, False]
     with tempfile.TemporaryDirectory() as tmp:
         video = args.video or (tmp if args.gif else None)
-        rows = [
-            run(args.scenario, args.seed, args.seconds, args.render, m, args.policy, video)[
-                "summary"
-            ]
+        runs = [
+            run(args.scenario, args.seed, args.seconds, args.render, m, args.policy, video)
             for m in modes
         ]
+        rows = [r["summary"] for r in runs]
+        if args.figure:
+            plot_runs(args.figure, runs)
+            print(f"figure: {args.figure}")
         if video:
             files = [os.path.join(video, f"{RUN_NAMES[m]}-episode-0.mp4") for m in modes]
             if args.video:

@@ -37,6 +37,7 @@ def _usage_error(capsys, main, argv) -> str:
         (["--seed", "x"], "argument --seed: invalid int value"),
         (["--render", "no/such/dir/x.png"], "--render: the directory of"),
         (["--gif", "no/such/dir/x.gif"], "--gif: the directory of"),
+        (["--figure", "no/such/dir/x.png"], "--figure: the directory of"),
     ],
 )
 def test_demo_bad_input(capsys, in_tmp_dir, argv, message):
@@ -189,3 +190,16 @@ def test_env_config_file(tmp_path):
     path.write_text(json.dumps({"algo": "sac", "env": {"scenario": "paper_obstacle"}}))
     assert evaluate_script._env_config_arg(str(path)) == {"scenario": "paper_obstacle"}
     assert evaluate_script._env_config_arg('{"action_repeat": 5}') == {"action_repeat": 5}
+
+
+def test_demo_figure_plots_the_persons_regions_and_the_tank(tmp_path, capsys):
+    rows = demo_script.main(
+        ["--scenario", "human_collab", "--seconds", "0.2", "--figure", str(tmp_path / "d.png")]
+    )
+    assert [r["filter"] for r in rows] == [True, False]
+    assert all(0 < r["min_person_distance"] < 2.0 for r in rows)  # a person in the scene
+    out = capsys.readouterr().out
+    assert "person" in out and f"figure: {tmp_path / 'd.png'}" in out
+    from PIL import Image
+
+    assert Image.open(tmp_path / "d.png").size[0] > 1000  # two columns
