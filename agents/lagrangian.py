@@ -205,7 +205,8 @@ class CostReplayBuffer(ReplayBuffer):
             self._normalize_reward(self.rewards[b, e].reshape(-1, 1), env),
             self.costs[b, e].reshape(-1, 1),  # not normalised
         )
-        return CostReplayBufferSamples(*tuple(map(self.to_torch, data)))
+        arrays = cast(tuple[np.ndarray, ...], data)  # Box observations: no dicts
+        return CostReplayBufferSamples(*tuple(map(self.to_torch, arrays)))
 
 
 class SACLagrangian(LagrangeMultiplier, SAC):
