@@ -24,15 +24,16 @@ UR10E_Q_MIN: tuple[float, ...] = tuple(-v for v in UR10E_Q_MAX)
 _VECTOR_FIELDS = ("M", "D", "q_min", "q_max", "qd_max", "qdd_max")
 _POSITIVE = (
     "dt", "xi_s", "xi_l", "xi_p", "alpha_obstacle", "alpha_joint_limits", "alpha_goal",
-    "alpha_table", "D_star", "eps", "residual_tol", "W_max",
+    "alpha_table", "D_star", "eps", "residual_tol", "W_max", "alpha_human", "human_cutoff",
+    "ssm_T_s",
 )
 _NONNEGATIVE = (
     "D_min", "D_margin", "q_margin", "K_rep", "kappa", "dls_threshold", "dls_damping",
-    "intervention_tol",
+    "intervention_tol", "human_margin", "ssm_T_r", "ssm_C", "ssm_Z_d", "ssm_Z_r",
 )
 _SLACK_WEIGHTS = (
     "slack_weight_obstacle", "slack_weight_joint_limits", "slack_weight_goal",
-    "slack_weight_table",
+    "slack_weight_table", "slack_weight_human",
 )
 # fmt: on
 
@@ -76,6 +77,31 @@ class FilterConfig:
       whatever the solver says), ``intervention_tol`` [rad/s].
     - ``wrench_stale_steps``: a wrench repeated bit for bit this many steps is a frozen sensor,
       treated as a dropout (0: off, since a noise-free simulated wrench repeats).
+    - The person (rows only when the record has one: ``human_capsules`` not empty;
+      :class:`filters.barriers.HumanBarrier`): ``human_D_min`` [m] (None: no rows with the
+      person) the distance kept between the robot's and the person's capsule surfaces, 0.25 m
+      as the environment's ``safety_distance``; ``human_margin`` [m] kept on top (violations
+      still counted at ``human_D_min``); ``alpha_human`` [1/s]; ``human_cutoff`` [m]: pairs
+      get rows when ``d < max(D, S_j) + human_cutoff`` (``D = human_D_min + human_margin``,
+      ``S_j`` SSM's static part); ``human_guided_capsules``: the guiding hand and forearm
+      (``human_guiding``) have no rows with the last this many robot capsules of the record
+      (the tool end: with ``envs.POINT_GEOMS``, 4 is wrist 1, 2, 3 and the tool; 0: rows with
+      all of them); ``slack_weight_human`` for the three families below.
+    - ISO/TS 15066 (:mod:`filters.iso15066`), both off by default: ``ssm`` (speed and
+      separation monitoring, :class:`filters.barriers.SSMBarrier`) with ``ssm_T_r`` [s] the
+      reaction time (default 0.1 s: our assumption, the robot's safety system gives the real
+      one), ``ssm_T_s`` [s] the stopping time (default 0.3 s: assumed, of the order of UR's
+      published category-1 stopping times at reduced speed; take the robot's own data),
+      ``ssm_C`` [m] the intrusion distance of ISO 13855 (0: a tracked body model; ``C = 8 (d -
+      14)`` mm for a sensor of detection capability ``d`` <= 40 mm), ``ssm_Z_d``, ``ssm_Z_r``
+      [m] the person's (sensing) and the robot's position uncertainties (0.05 and 0.01 m:
+      assumed); ``pfl`` (power and force limiting, :class:`filters.barriers.PFLBarrier`) with
+      ``pfl_robot_mass`` [kg] the robot's effective mass ``M / 2 + m_L`` (None: the UR10e's,
+      :data:`filters.iso15066.UR10E_EFFECTIVE_MASS`), ``pfl_contact_area`` [m^2] the robot's
+      contact area for Table A.2's pressure limits (None: the force limits only), and
+      ``pfl_speed_limits`` (region -> v_max [m/s], regions of
+      :data:`filters.iso15066.REGION_AREAS`) to replace Annex A's speed of a region by one from
+      a risk assessment (None: all from Annex A).
     """
 
     dt: float = 0.002
@@ -124,6 +150,23 @@ class FilterConfig:
     intervention_tol: float = 1e-6
     # --- sensor faults
     wrench_stale_steps: int = 0
+    # --- the person
+    human_D_min: float | None = 0.25
+    human_margin: float = 0.0
+    alpha_human: float = 1.0
+    human_cutoff: float = 0.3
+    human_guided_capsules: int = 4
+    slack_weight_human: float = 1e6
+    ssm: bool = False
+    ssm_T_r: float = 0.1
+    ssm_T_s: float = 0.3
+    ssm_C: float = 0.0
+    ssm_Z_d: float = 0.05
+    ssm_Z_r: float = 0.01
+    pfl: bool = False
+    pfl_robot_mass: float | None = None
+    pfl_contact_area: float | None = None
+    pfl_speed_limits: Mapping[str, float] | None = None
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self) -> None:
@@ -162,9 +205,44 @@ class FilterConfig:
         v = self.wrench_stale_steps
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise _err("wrench_stale_steps", v, "must be an integer >= 0 (0: no stale detection)")
-        for name in ("goal_task", "use_tank", "anti_windup"):
+        for name in ("goal_task", "use_tank", "anti_windup", "ssm", "pfl"):
             if not isinstance(getattr(self, name), bool):
                 raise _err(name, getattr(self, name), "must be a bool")
+        self._check_human()
+
+    def _check_human(self) -> None:
+        v = self.human_guided_capsules
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise _err("human_guided_capsules", v, "must be an integer >= 0 (0: none exempt)")
+        for name in ("human_D_min", "pfl_robot_mass", "pfl_contact_area"):
+            if getattr(self, name) is not None:
+                ok = (lambda v: v >= 0) if name == "human_D_min" else (lambda v: v > 0)
+                cond = ">= 0" if name == "human_D_min" else "> 0"
+                _number(self, name, ok, f"must be a finite number {cond} or None")
+        if (self.ssm or self.pfl) and self.human_D_min is None:
+            raise _err(
+                "ssm" if self.ssm else "pfl", True, "needs the human rows (human_D_min not None)"
+            )
+        limits = self.pfl_speed_limits
+        if limits is None:
+            return
+        from .iso15066 import REGION_AREAS
+
+        if not isinstance(limits, Mapping):
+            raise _err("pfl_speed_limits", limits, "must be a mapping region -> v_max [m/s]")
+        for region, speed in limits.items():
+            if region not in REGION_AREAS:
+                raise _err(
+                    "pfl_speed_limits", limits,
+                    f"unknown body region {region!r}; known: {tuple(REGION_AREAS)}",
+                )  # fmt: skip
+            if (
+                isinstance(speed, bool)
+                or not isinstance(speed, int | float)
+                or not (math.isfinite(speed) and speed > 0)
+            ):
+                raise _err("pfl_speed_limits", limits, f"v_max of {region!r} must be a number > 0")
+        object.__setattr__(self, "pfl_speed_limits", {k: float(v) for k, v in limits.items()})
 
     def _check_relations(self) -> None:
         if self.W_max < 1.0:
