@@ -8,7 +8,8 @@
   subtree_com[root])`` and ``jacr[:, i] = cdof_ang_i`` over the point's body's dof chain, from
   ``data.cdof`` and ``data.subtree_com``.
 * :func:`table_points`: each capsule's lowest surface point and the Jacobian of its segment's
-  lower end (``robot_state(table_points=True)``).
+  lower end (``robot_state(table_points=True)``); :func:`capsule_ends`: both ends of each
+  capsule's segment and their Jacobians (the record's ``robot_capsules``, with a person).
 * :func:`segment_params`: the closest points of two segments (their parameters);
   :func:`human_distances`: with it, each human capsule's distance to the robot's link capsules
   and the closing speed of the closest points (the person of ``envs.person``).
@@ -187,6 +188,26 @@ def table_points(
         _point_jacobian(
             cdof, subtree_com[root[i]], e0, e1, e2, last_dof[i], dof_parent, tjac[i], tjac[i], False
         )
+
+
+def capsule_ends(xpos, xmat, geoms, half, cdof, subtree_com, dof_parent, last_dof, root, ends, jac):
+    """The capsules' segment end points ``ends`` (c, 2, 3) (``-half``, ``+half`` along the geom's
+    z axis) and their translational Jacobians ``jac`` (c, 2, 3, nv) (``mj_jac``'s values; the
+    arguments as :func:`table_points`'), for the filter's rows with the person."""
+    for i in range(geoms.shape[0]):
+        g = geoms[i]
+        for e in range(2):
+            sign = -half[i] if e == 0 else half[i]
+            e0 = xmat[g, 2] * sign + xpos[g, 0]
+            e1 = xmat[g, 5] * sign + xpos[g, 1]
+            e2 = xmat[g, 8] * sign + xpos[g, 2]
+            ends[i, e, 0] = e0
+            ends[i, e, 1] = e1
+            ends[i, e, 2] = e2
+            _point_jacobian(
+                cdof, subtree_com[root[i]], e0, e1, e2, last_dof[i], dof_parent, jac[i, e],
+                jac[i, e], False,
+            )  # fmt: skip
 
 
 def _clamp01(x):
@@ -506,6 +527,7 @@ class Kernels(NamedTuple):
     tcp_jacobian: Callable[..., None]
     jacobians: Callable[..., None]
     table_points: Callable[..., None]
+    capsule_ends: Callable[..., None]
     clamp_setpoints: Callable[..., None]
     add_inertial_wrench: Callable[..., None]
     segment_params: Callable[..., tuple[float, float]]
@@ -554,6 +576,9 @@ def kernels() -> Kernels:
         tcp_jacobian=tcp_jacobian,
         jacobians=jit(none(m2, m2, iv, v, i8, i8, m2, iv, iv, iv, m2, m2, m3), jacobians),
         table_points=jit(none(m2, m2, iv, v, v, m2, m2, iv, iv, iv, m2, m3), table_points),
+        capsule_ends=jit(
+            none(m2, m2, iv, v, m2, m2, iv, iv, iv, m3, t.Array(f8, 4, "C")), capsule_ends
+        ),
         clamp_setpoints=jit(none(v, v, v), clamp_setpoints),
         add_inertial_wrench=jit(none(v, f8, v, v, v, v, v, v, v), add_inertial_wrench),
         segment_params=segment_params,

@@ -159,6 +159,11 @@ class RobotState:
             or None (only ``robot_state(table_points=True)`` computes them).
         table_point_jacobians: their Jacobians ``d(table_points)/dq`` (c, 3, 6) [m/rad] (the
             lower end of the segment moves the point; the radius offset is fixed, -r z), or None.
+        robot_capsules: the segment end points of the capsules of ``POINT_GEOMS`` (c, 2, 3) [m],
+            in that order (the tool last), or None: computed in a scenario with a person only.
+        robot_capsule_jacobians: their translational Jacobians, fixed to their links
+            (c, 2, 3, 6) [m/rad], or None.
+        robot_capsule_radii: the capsules' radii (c,) [m], or None.
         human_capsules: the person's capsules (``envs.person``), their segments' end points
             (m, 2, 3) [m]; m = 0 in a scenario without a person.
         human_radii: their radii (m,) [m].
@@ -185,6 +190,9 @@ class RobotState:
     table_height: float = 0.0
     table_points: np.ndarray | None = None
     table_point_jacobians: np.ndarray | None = None
+    robot_capsules: np.ndarray | None = None
+    robot_capsule_jacobians: np.ndarray | None = None
+    robot_capsule_radii: np.ndarray | None = None
     human_capsules: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 3)))
     human_radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
     human_capsule_vel: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 3)))
@@ -542,6 +550,9 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._tpoints = np.zeros((c, 3))
         self._tjac = np.zeros((c, 3, 6))
         self._tjac_valid = False
+        self._rcaps = np.zeros((c, 2, 3))  # the capsules' segment ends, with a person
+        self._rcjac = np.zeros((c, 2, 3, 6))
+        self._rcaps_valid = False
         self._obstacle_distance = np.inf
         self._obs_pos = np.zeros(3)
         self._goal = np.zeros(3)
@@ -816,6 +827,12 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
                 self._k.table_points(*self._v_table_args)
                 self._tjac_valid = True
             tp, tj = self._tpoints, self._tjac
+        rc = rj = rr = None
+        if self._h_caps.shape[0]:  # the capsules' segments for the filter's rows with the person
+            if not self._rcaps_valid:
+                self._k.capsule_ends(*self._v_caps_args)
+                self._rcaps_valid = True
+            rc, rj, rr = self._rcaps, self._rcjac, self._table_radii
         # positional, in the field order: keywords cost twice as much
         return RobotState(
             float(self.data.time),
@@ -835,6 +852,9 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             self.table_height,
             tp,
             tj,
+            rc,
+            rj,
+            rr,
             self._h_caps,
             self._h_radii,
             self._h_vel,
@@ -950,6 +970,19 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
             table_root,
             self._tpoints,
             self._tjac,
+        )
+        self._v_caps_args = (
+            d.geom_xpos,
+            d.geom_xmat,
+            self._table_geoms,
+            self._table_half,
+            d.cdof,
+            d.subtree_com,
+            dof_parent,
+            table_last,
+            table_root,
+            self._rcaps,
+            self._rcjac,
         )
 
     def _ft_constants(self) -> tuple[np.ndarray, np.ndarray]:
@@ -1133,6 +1166,7 @@ class CollabUR10eEnv(gym.Env, utils.EzPickle):
         self._obstacle_distance = self._k.update_state(*self._v_state_args)
         self._pjac_valid = False
         self._tjac_valid = False
+        self._rcaps_valid = False
 
     def _get_obs(self, finite: bool | None = None) -> np.ndarray:
         """The clipped observation; ``finite``: whether the wrench is (None: tested here)."""
