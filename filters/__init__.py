@@ -19,7 +19,16 @@ from .admittance import (
     repulsive_force,
     repulsive_potential,
 )
-from .barriers import Barrier, GoalBarrier, JointLimitBarrier, ObstacleBarrier, TableBarrier
+from .barriers import (
+    Barrier,
+    GoalBarrier,
+    HumanBarrier,
+    JointLimitBarrier,
+    ObstacleBarrier,
+    PFLBarrier,
+    SSMBarrier,
+    TableBarrier,
+)
 from .config import UR10E_Q_MAX, UR10E_Q_MIN, UR10E_QD_MAX, FilterConfig
 from .core import FilterReport, SafetyFilter
 from .exceptions import FilterConfigError, FilterError, FilterInputError
@@ -43,7 +52,8 @@ register_filter_backends()
 __all__ = [
     "SOLVER_BACKENDS", "UR10E_QD_MAX", "UR10E_Q_MAX", "UR10E_Q_MIN", "Barrier", "EnergyTank",
     "FilterConfig", "FilterConfigError", "FilterError", "FilterInputError", "FilterReport",
-    "GainSchedule", "GoalBarrier", "JointLimitBarrier", "ObstacleBarrier", "TableBarrier",
+    "GainSchedule", "GoalBarrier", "HumanBarrier", "JointLimitBarrier", "ObstacleBarrier",
+    "PFLBarrier", "SSMBarrier", "TableBarrier",
     "PiecewiseConstantGains", "QPAssembler", "QPLayout", "QpsolversBackend", "RobotState",
     "SafetyFilter", "SinusoidalGains", "TankCBFSafetyFilter", "VariableAdmittance",
     "available_backends", "check_solution", "dls_solve", "repulsive_force", "repulsive_potential",

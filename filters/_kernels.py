@@ -27,8 +27,10 @@ import numpy as np
 from ._jit import jit
 from .admittance import admittance_step, clamp_to_realised, joint_velocity, repulsion
 from .barriers import (
+    HUMAN_PARAMS,
     goal_rows,
     goal_value,
+    human_rows,
     joint_limit_minimum,
     joint_limit_rows,
     obstacle_minima,
@@ -43,6 +45,9 @@ __all__ = ["kernels", "pack_layout", "fp_offsets", "FP_PARAMS"]
 # fmt: off
 # build_step's codes: OK, or q_dot_nominal / the record malformed or not finite (Python decides)
 OK, BAD_NOMINAL, BAD_STATE = 0, 1, 2
+# ... or more human pairs within the cut-off than the layout has rows for (fp[O_N_PAIRS]: how
+# many; nothing but the rows written: pack again and build again)
+NEED_ROWS = 3
 # finish_step's codes: no x; x not finite or misshapen; a row violated by more than residual_tol;
 # x fine but the solver did not say solved (its status); worse than stopping
 SOLVED, NO_ANSWER, NON_FINITE, RESIDUAL, SOLVER_STATUS, SUBOPTIMAL = range(6)
@@ -54,7 +59,7 @@ FP_PARAMS = (
     "dt", "xi_s", "D_min", "alpha_obstacle", "alpha_joint_limits", "xi_p", "alpha_goal",
     "alpha_table", "table_margin", "K_rep", "D_star", "dls_threshold", "dls_damping", "kappa",
     "W_max", "eps", "T_max", "goal_task", "use_tank", "anti_windup", "wrench_stale_steps",
-    "residual_tol", "slack_weight_sum",
+    "residual_tol", "slack_weight_sum", *HUMAN_PARAMS,
 )
 (
     # build_step's outputs: the weight (capped, raw), the smallest h of each barrier, the
@@ -64,23 +69,30 @@ FP_PARAMS = (
     # finish_step's: max violation, objective, the energy credited [J], T(k+1), the passivity row
     # binds, ||q_dot_safe - q_dot_nominal|| (SafetyFilter._step unpacks O_W .. O_CORRECTION)
     O_MAX_RESIDUAL, O_OBJECTIVE, O_FLOW, O_T, O_PASSIVE, O_CORRECTION,
+    # build_step's again: the human pairs within the cut-off, their smallest h, distance [m]
+    # and SSM h (+inf for none)
+    O_N_PAIRS, O_H_HUMAN, O_HUMAN_DISTANCE, O_H_SSM,
     # FP_PARAMS
     P_DT, P_XI_S, P_D_MIN, P_ALPHA_OBSTACLE, P_ALPHA_JOINT_LIMITS, P_XI_P, P_ALPHA_GOAL,
     P_ALPHA_TABLE, P_TABLE_MARGIN, P_K_REP, P_D_STAR, P_DLS_THRESHOLD, P_DLS_DAMPING, P_KAPPA,
     P_W_MAX, P_EPS, P_T_MAX, P_GOAL_TASK, P_USE_TANK, P_ANTI_WINDUP, P_STALE_STEPS,
-    P_RESIDUAL_TOL, P_SLACK_WEIGHT_SUM,
+    P_RESIDUAL_TOL, P_SLACK_WEIGHT_SUM, P_HUMAN, _P_ALPHA_HUMAN, _P_CUTOFF, _P_GUIDED, _P_SSM,
+    _P_T_H, _P_T_V, _P_CZ,
     # the state: T(k) (set before the build), the F/T check's counters (repeats, samples seen)
     S_T, S_REPEATS, S_SEEN, N_SCALARS,
-) = range(44)
+) = range(56)
 N_OUTPUTS = P_DT
 # ib's header: n, nx, rows of [G; -I; I], slack columns, families, listed rows (soft then hard),
 # the goal, passivity and first table rows (-1: none), table rows, 1: the standard rows here;
-# the offsets of the assembler's arrays in flat and of DAQP's in its buffer (-1: not written)
+# the offsets of the assembler's arrays in flat and of DAQP's in its buffer (-1: not written);
+# the rows of each human family (IB_HUM: human, SSM, PFL; -1: none) and their number
 (
     IB_N, IB_NX, IB_M2, IB_NS, IB_NFAM, IB_NROWS, IB_GOAL, IB_PAS, IB_TAB, IB_NTAB, IB_STD_ROWS,
     IB_P, IB_Q, IB_A, IB_B, IB_R, IB_LB, IB_UB, IB_SW, IB_DG, IB_DBU, IB_DBL, IB_DPL, IB_DMODE,
-    IB_HEADER,
-) = range(25)
+    IB_HUM, _IB_SSM, _IB_PFL, IB_HCAP, IB_HEADER,
+) = range(29)
+#: the human families, in the order of IB_HUM's three entries
+HUMAN_FAMILIES = ("human", "ssm", "pfl")
 # fmt: on
 
 
@@ -115,9 +127,12 @@ def pack_layout(asm, n_table: int, std_rows: bool, daqp=None) -> np.ndarray:
     head[IB_NS], head[IB_NFAM], head[IB_NROWS] = L.n_slack, len(spans), rows.size
     head[IB_GOAL] = -1 if L.goal is None else L.goal.start
     head[IB_PAS] = -1 if L.passivity is None else L.passivity
+    head[IB_HCAP] = 0
     for name, r, _ in L.families:
         if name == "table":
             head[IB_TAB], head[IB_NTAB] = r.start, n_table
+        if name in HUMAN_FAMILIES:
+            head[IB_HUM + HUMAN_FAMILIES.index(name)], head[IB_HCAP] = r.start, r.stop - r.start
     head[IB_NTAB] = max(head[IB_NTAB], 0)
     head[IB_STD_ROWS] = int(std_rows)
     for key, name in zip(
@@ -189,6 +204,42 @@ def _check_table(tp, tj, th, c, n):
     if tj.shape[2] != n or not math.isfinite(th + _total(tp.ravel()) + _total(tj.ravel())):
         return BAD_STATE
     return OK
+
+
+@jit(inline="always")
+def _check_human(rc, rj, rr, hc, hvel, hr, hg, v_max, n):
+    """The human fields (shapes, finite entries): :data:`OK` or :data:`BAD_STATE`."""
+    c, m = rc.shape[0], hc.shape[0]
+    if m == 0:
+        return OK
+    if (
+        c < 1 or rc.shape[1] != 2 or rc.shape[2] != 3 or rj.shape[0] != c or rj.shape[1] != 2
+        or rj.shape[2] != 3 or rj.shape[3] != n or rr.shape[0] != c or hc.shape[1] != 2
+        or hc.shape[2] != 3 or hvel.shape[0] != m or hvel.shape[1] != 2 or hvel.shape[2] != 3
+        or hr.shape[0] != m or hg.shape[0] != m or v_max.shape[0] != m
+    ):  # fmt: skip
+        return BAD_STATE
+    total = _total(rc.ravel()) + _total(rj.ravel()) + _total(rr) + _total(hc.ravel())
+    total += _total(hvel.ravel()) + _total(hr) + _total(v_max)
+    return OK if math.isfinite(total) else BAD_STATE
+
+
+@jit(inline="always")
+def _human_pass(rc, rj, rr, hc, hvel, hr, hg, v_max, flat, fp, ib):
+    """The human families' rows (:func:`filters.barriers.human_rows`; written with the standard
+    rows only, else counted) and their values in ``fp``: :data:`OK`, or :data:`NEED_ROWS` when
+    more pairs are within the cut-off than the layout's ``IB_HCAP`` rows."""
+    m2, nx, cap = ib[IB_M2], ib[IB_NX], ib[IB_HCAP]
+    A = flat[ib[IB_A] : ib[IB_A] + m2 * nx].reshape((m2, nx))
+    b = flat[ib[IB_B] : ib[IB_B] + m2]
+    hv = flat[ib[IB_R] : ib[IB_R] + m2]
+    prm = fp[P_HUMAN : P_HUMAN + len(HUMAN_PARAMS)]
+    wcap = cap if ib[IB_STD_ROWS] != 0 else 0
+    count, h_min, dist, h_ssm = human_rows(
+        rc, rj, rr, hc, hvel, hr, hg, v_max, prm, A, b, ib[IB_HUM : IB_HUM + 3], wcap, hv
+    )
+    fp[O_N_PAIRS], fp[O_H_HUMAN], fp[O_HUMAN_DISTANCE], fp[O_H_SSM] = count, h_min, dist, h_ssm
+    return NEED_ROWS if count > cap else OK
 
 
 @jit(inline="always")
@@ -272,14 +323,16 @@ def _standard_rows(
 
 def build_step(
     dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos, wrench, v_a,
-    tp, tj, th, flat, fp, ib, dflat, q_ref, v_new,
+    tp, tj, th, rc, rj, rr, hc, hvel, hr, hg, v_max, flat, fp, ib, dflat, q_ref, v_new,
 ):  # fmt: skip
     """One step's QP written into the assembler's arrays (see the module docstring).
 
-    Inputs: the record's arrays (``tp, tj, th``: its table fields, read with table rows only),
-    ``v_a`` (6,) the admittance velocity before the step, the buffers. Outputs: ``q_ref`` (n,),
-    ``v_new`` (6,) (the integrated admittance, before the anti-wind-up) and ``fp``'s ``O_*``.
-    Returns :data:`OK`, or a code before anything is written.
+    Inputs: the record's arrays (``tp, tj, th``: its table fields, read with table rows only;
+    ``rc .. hg``: its robot and human capsules, :data:`filters.barriers.HUMAN_FIELDS`, m = 0
+    without a person; ``v_max`` (m,) PFL's speed limits), ``v_a`` (6,) the admittance velocity
+    before the step, the buffers. Outputs: ``q_ref`` (n,), ``v_new`` (6,) (the integrated
+    admittance, before the anti-wind-up) and ``fp``'s ``O_*``. Returns :data:`OK`, or a code
+    before anything but the human rows is written.
     """
     n, nx, m2 = ib[IB_N], ib[IB_NX], ib[IB_M2]
     code = _check_inputs(
@@ -287,6 +340,10 @@ def build_step(
     )
     if code == OK and ib[IB_NTAB] > 0:
         code = _check_table(tp, tj, th, ib[IB_NTAB], n)
+    if code == OK:
+        code = _check_human(rc, rj, rr, hc, hvel, hr, hg, v_max, n)
+    if code == OK:
+        code = _human_pass(rc, rj, rr, hc, hvel, hr, hg, v_max, flat, fp, ib)
     if code != OK:
         return code
     o_last, o_M, o_D, _, o_a, o_frep, o_jv, o_fadm, o_ftank, _ = fp_offsets(n)
@@ -330,17 +387,33 @@ def build_step(
 
 
 _build_inline = jit(build_step, inline="always")
-_NO_TP, _NO_TJ = np.zeros((0, 3)), np.zeros((0, 3, 0))  # frozen into the kernel (read-only)
+# frozen into the kernels (read-only): no table, no person
+_NO_TP, _NO_TJ = np.zeros((0, 3)), np.zeros((0, 3, 0))
+_NO_RC, _NO_RJ, _NO_V = np.zeros((0, 2, 3)), np.zeros((0, 2, 3, 0)), np.zeros(0)
+_NO_HG = np.zeros(0, dtype=np.bool_)
 
 
 def build_step_free(
     dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos, wrench, v_a,
     flat, fp, ib, dflat, q_ref, v_new,
 ):  # fmt: skip
-    """:func:`build_step` without table rows: three arguments fewer to pass."""
+    """:func:`build_step` without table rows and without a person: eleven arguments fewer."""
     return _build_inline(
         dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos, wrench, v_a,
-        _NO_TP, _NO_TJ, 0.0, flat, fp, ib, dflat, q_ref, v_new,
+        _NO_TP, _NO_TJ, 0.0, _NO_RC, _NO_RJ, _NO_V, _NO_RC, _NO_RC, _NO_V, _NO_HG, _NO_V,
+        flat, fp, ib, dflat, q_ref, v_new,
+    )  # fmt: skip
+
+
+def build_step_human(
+    dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos, wrench, v_a,
+    rc, rj, rr, hc, hvel, hr, hg, v_max, flat, fp, ib, dflat, q_ref, v_new,
+):  # fmt: skip
+    """:func:`build_step` with a person and without table rows."""
+    return _build_inline(
+        dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos, wrench, v_a,
+        _NO_TP, _NO_TJ, 0.0, rc, rj, rr, hc, hvel, hr, hg, v_max, flat, fp, ib, dflat, q_ref,
+        v_new,
     )  # fmt: skip
 
 
@@ -506,6 +579,18 @@ def barrier_minima(points, radii, obs_pos, q, scale, q_max, q_min, D_min, xi_s, 
     h_obs_min, dist = obstacle_minima(points, radii, obs_pos, xi_s, D_min)
     h_jl_min = joint_limit_minimum(q, q_min, q_max, scale)
     return h_obs_min, dist, h_jl_min, goal_value(p, goal_pos, xi_p)[0]
+
+
+def human_minima(rc, rj, rr, hc, hvel, hr, hg, v_max, prm):
+    """``(pairs within the cut-off, min human h, min distance [m], min SSM h)`` of
+    :func:`filters.barriers.human_rows` without the rows (``prm``: its parameters), for
+    :meth:`filters.core.SafetyFilter.evaluate`."""
+    none = np.full(3, -1, dtype=np.int64)
+    G, b = np.zeros((0, rj.shape[3])), np.zeros(0)
+    count, h_min, dist, h_ssm = human_rows(
+        rc, rj, rr, hc, hvel, hr, hg, v_max, prm, G, b, none, 0, b
+    )
+    return float(count), h_min, dist, h_ssm
 
 
 @jit(inline="always")
@@ -699,7 +784,8 @@ def _say_if_compiling() -> None:
 
 def kernels() -> tuple:
     """The compiled ``(build_step, finish_step, _daqp_inputs, _piqp_reduce, _piqp_expand,
-    barrier_minima, table_minimum, build_step_free)``, made on the first call (loaded from
+    barrier_minima, table_minimum, build_step_free, build_step_human, human_minima)``, made on
+    the first call (loaded from
     numba's on-disk cache, or compiled once after an install or an edit of this package)."""
     global _KERNELS
     if _KERNELS is None:
@@ -708,10 +794,11 @@ def kernels() -> tuple:
 
         f8, i8, b1 = t.float64, t.int64, t.boolean
         v, m2, m3 = t.Array(f8, 1, "C"), t.Array(f8, 2, "C"), t.Array(f8, 3, "C")
-        iv = t.Array(i8, 1, "C")
+        iv, m4, bv = t.Array(i8, 1, "C"), t.Array(f8, 4, "C"), t.Array(b1, 1, "C")
         state = (f8, v, v, v, m2, m2, m3, v, v, v, v, v, v)  # dt, q_nom, ... wrench, v_a
+        human = (m3, m4, v, m3, m3, v, bv, v)  # rc, rj, rr, hc, hvel, hr, hg, v_max
         sigs = (
-            (build_step, i8(*state, m2, m3, f8, v, v, iv, v, v, v)),
+            (build_step, i8(*state, m2, m3, f8, *human, v, v, iv, v, v, v)),
             (finish_step, i8(v, b1, v, v, iv, v, v, m2, v, v)),
             (_daqp_inputs.py_func, i8(m2, v, v, v, iv, m2, v, v, m2, v)),
             (_piqp_reduce.py_func, t.UniTuple(i8, 2)(m2, v, m2, v, v, v, iv, *[v] * 6, iv, iv)),
@@ -719,6 +806,8 @@ def kernels() -> tuple:
             (barrier_minima, t.UniTuple(f8, 4)(m2, v, v, v, v, v, v, f8, f8, v, v, f8)),
             (table_minimum.py_func, f8(m2, f8, f8)),
             (build_step_free, i8(*state, v, v, iv, v, v, v)),
+            (build_step_human, i8(*state, *human, v, v, iv, v, v, v)),
+            (human_minima, t.UniTuple(f8, 4)(*human, v)),
         )
         _KERNELS = tuple(jit(fn, signature=sig) for fn, sig in sigs)
     return _KERNELS

@@ -12,6 +12,7 @@ smallest ``h`` (the obstacle also the smallest distance). A user's barrier deriv
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -19,9 +20,10 @@ from ._jit import f64, jit, nanmin
 
 # fmt: off
 __all__ = [
-    "Barrier", "GoalBarrier", "JointLimitBarrier", "ObstacleBarrier", "TableBarrier", "goal_rows",
-    "goal_value", "joint_limit_minimum", "joint_limit_rows", "obstacle_minima", "obstacle_rows",
-    "table_minimum", "table_rows",
+    "Barrier", "GoalBarrier", "HumanBarrier", "JointLimitBarrier", "ObstacleBarrier",
+    "PFLBarrier", "SSMBarrier", "TableBarrier", "capsule_pair", "goal_rows", "goal_value",
+    "human_rows", "joint_limit_minimum", "joint_limit_rows", "obstacle_minima", "obstacle_rows",
+    "segment_params", "table_minimum", "table_rows",
 ]
 # fmt: on
 
@@ -148,6 +150,217 @@ def table_minimum(tp, height, margin):
     for i in range(tp.shape[0]):
         h_min = nanmin(h_min, tp[i, 2] - off)
     return h_min
+
+
+#: the order of :func:`human_rows`' parameters ``prm``: FilterConfig's names (``ssm_T_h = T_r +
+#: T_s``, ``alpha_ssm = 1 / (T_r + T_s / 2)``, ``ssm_CZ = C + Z_d + Z_r`` derived from its
+#: ``ssm_*``)
+HUMAN_PARAMS = (
+    "human_D_min",
+    "alpha_human",
+    "human_cutoff",
+    "human_guided_capsules",
+    "ssm",
+    "ssm_T_h",
+    "alpha_ssm",
+    "ssm_CZ",
+)
+
+
+@jit(inline="always")
+def _clamp01(x):
+    return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+
+
+@jit(inline="always")
+def segment_params(a0x, a0y, a0z, a1x, a1y, a1z, b0x, b0y, b0z, b1x, b1y, b1z):
+    """``(s, t)`` in [0, 1]: the points ``a0 + s (a1 - a0)`` and ``b0 + t (b1 - b0)`` closest to
+    each other (C. Ericson, "Real-Time Collision Detection", 2005, sec. 5.1.9; a zero-length
+    segment is its point; parallel segments take s = 0, then its t, then that t's s)."""
+    d1x, d1y, d1z = a1x - a0x, a1y - a0y, a1z - a0z
+    d2x, d2y, d2z = b1x - b0x, b1y - b0y, b1z - b0z
+    rx, ry, rz = a0x - b0x, a0y - b0y, a0z - b0z
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    if a <= 1e-24 and e <= 1e-24:
+        return 0.0, 0.0
+    if a <= 1e-24:
+        return 0.0, _clamp01(f / e)
+    c = d1x * rx + d1y * ry + d1z * rz
+    if e <= 1e-24:
+        return _clamp01(-c / a), 0.0
+    b = d1x * d2x + d1y * d2y + d1z * d2z
+    denom = a * e - b * b
+    s = _clamp01((b * f - c * e) / denom) if denom > 1e-12 * a * e else 0.0
+    t = (b * s + f) / e
+    if t < 0.0:
+        return _clamp01(-c / a), 0.0
+    if t > 1.0:
+        return _clamp01((b - c) / a), 1.0
+    return s, t
+
+
+@jit(inline="always")
+def capsule_pair(rc, rr, i, hc, hvel, hr, j):
+    """Robot capsule ``i`` (segment ``rc[i]`` (2, 3), radius ``rr[i]``) and human capsule ``j``
+    (``hc[j]``, its end points' velocities ``hvel[j]``, radius ``hr[j]``)::
+
+        d = ||q_h - p_r|| - r_i - r_j                 [m], p_r, q_h the segments' closest points
+        dd/dq = -n^T ((1 - s) J_a + s J_b)           n = (q_h - p_r) / ||q_h - p_r||
+        dd/dt = n^T ((1 - t) v_0 + t v_1)            (the human point's velocity, interpolated)
+
+    ``J_a``, ``J_b``: the Jacobians of the robot segment's ends (both on one link, so the point
+    at ``s`` moves with their blend; dd/dq is exact by the envelope theorem where the closest
+    pair is unique). Returns ``(d, s, n_x, n_y, n_z, dd/dt)`` (n = 0 where the segments
+    intersect: no direction)."""
+    s, t = segment_params(
+        rc[i, 0, 0], rc[i, 0, 1], rc[i, 0, 2], rc[i, 1, 0], rc[i, 1, 1], rc[i, 1, 2],
+        hc[j, 0, 0], hc[j, 0, 1], hc[j, 0, 2], hc[j, 1, 0], hc[j, 1, 1], hc[j, 1, 2],
+    )  # fmt: skip
+    ux = (
+        hc[j, 0, 0]
+        + t * (hc[j, 1, 0] - hc[j, 0, 0])
+        - (rc[i, 0, 0] + s * (rc[i, 1, 0] - rc[i, 0, 0]))
+    )
+    uy = (
+        hc[j, 0, 1]
+        + t * (hc[j, 1, 1] - hc[j, 0, 1])
+        - (rc[i, 0, 1] + s * (rc[i, 1, 1] - rc[i, 0, 1]))
+    )
+    uz = (
+        hc[j, 0, 2]
+        + t * (hc[j, 1, 2] - hc[j, 0, 2])
+        - (rc[i, 0, 2] + s * (rc[i, 1, 2] - rc[i, 0, 2]))
+    )
+    L = math.sqrt(ux * ux + uy * uy + uz * uz)
+    inv = 1.0 / L if L > 0.0 else 0.0
+    nx, ny, nz = ux * inv, uy * inv, uz * inv
+    w = 1.0 - t
+    dddt = (
+        nx * (w * hvel[j, 0, 0] + t * hvel[j, 1, 0])
+        + ny * (w * hvel[j, 0, 1] + t * hvel[j, 1, 1])
+        + nz * (w * hvel[j, 0, 2] + t * hvel[j, 1, 2])
+    )
+    return L - rr[i] - hr[j], s, nx, ny, nz, dddt
+
+
+@jit(inline="always")
+def _pair_gradient(rj, i, s, nx, ny, nz, G, row):
+    """``G[row, :n] = -dd/dq = n^T ((1 - s) J_a + s J_b)`` of :func:`capsule_pair`."""
+    w = 1.0 - s
+    for k in range(rj.shape[3]):
+        G[row, k] = (
+            nx * (w * rj[i, 0, 0, k] + s * rj[i, 1, 0, k])
+            + ny * (w * rj[i, 0, 1, k] + s * rj[i, 1, 1, k])
+            + nz * (w * rj[i, 0, 2, k] + s * rj[i, 1, 2, k])
+        )
+
+
+@jit(inline="always")
+def _capsule_speed(hvel, j):
+    """``v_h = max(||v_0||, ||v_1||)`` [m/s]: the largest speed of a point of human capsule j
+    (a point moves with the blend of its ends' velocities, so the largest is at an end)."""
+    a = hvel[j, 0, 0] ** 2 + hvel[j, 0, 1] ** 2 + hvel[j, 0, 2] ** 2
+    b = hvel[j, 1, 0] ** 2 + hvel[j, 1, 1] ** 2 + hvel[j, 1, 2] ** 2
+    return math.sqrt(a if a > b else b)
+
+
+@jit(inline="always")
+def _pair_rows(rj, i, s, nx, ny, nz, dddt, h, alpha_h, h_s, alpha_s, v_max, G, b, hv, rows, p):
+    """Pair ``p``'s rows of :func:`human_rows`: the human row ``rows[0] + p`` and, where on, the
+    SSM (``h_s``) and PFL (``v_max``) rows with the same ``G``."""
+    approach = dddt if dddt < 0.0 else 0.0  # the person's approach only
+    r = rows[0] + p
+    _pair_gradient(rj, i, s, nx, ny, nz, G, r)
+    b[r] = dddt + alpha_h * h
+    hv[r] = h
+    for f in (1, 2):
+        if rows[f] >= 0:
+            rf = rows[f] + p
+            for k in range(rj.shape[3]):  # the joints' columns (G may have slack columns)
+                G[rf, k] = G[r, k]
+            b[rf] = approach + (alpha_s * h_s if f == 1 else v_max)
+            hv[rf] = h_s if f == 1 else v_max
+
+
+@jit(inline="always")
+def _zero_rows(G, b, hv, rows, start, cap, n):
+    """Rows ``start .. cap`` of each family on (``rows[f] >= 0``): ``0 <= 0``, ``h = inf``
+    (the first ``n`` columns: the joints')."""
+    for f in range(3):
+        if rows[f] >= 0:
+            for r in range(rows[f] + start, rows[f] + cap):
+                for k in range(n):
+                    G[r, k] = 0.0
+                b[r] = 0.0
+                hv[r] = math.inf
+
+
+@jit(inline="always")
+def human_rows(rc, rj, rr, hc, hvel, hr, hg, v_max, prm, G, b, rows, cap, hv):
+    """The rows between the robot's capsules (``rc`` (c, 2, 3) segment ends, ``rj`` (c, 2, 3, n)
+    their Jacobians, ``rr`` (c,) radii) and the person's (``hc``, ``hvel`` (m, 2, 3), ``hr``
+    (m,), ``hg`` (m,) guiding), one row per family and per pair within the cut-off, each with
+    ``G = -dd/dq`` (:func:`capsule_pair`); ``prm`` (8,) = ``(D_h, alpha_h, cutoff, n_guided,
+    ssm, T_h, alpha_s, CZ)`` (:data:`HUMAN_PARAMS`)::
+
+        human:  h = d - D_h,                      b = dd/dt + alpha_h h
+        SSM:    h = d - (v_h T_h + CZ),           b = min(0, dd/dt) + alpha_s h
+        PFL:    (a speed bound, "h" = v_max[j])   b = min(0, dd/dt) + v_max[j]
+
+    (``v_h`` :func:`_capsule_speed`, held over the step; the SSM row is ``d >= S_p`` of
+    :func:`filters.iso15066.protective_separation` with ``v_r = -dd/dq q_dot``, see
+    :class:`SSMBarrier`; the PFL row bounds the robot's speed towards the region, ``-dd/dq
+    q_dot``, so that with the person's approach it stays within ``v_max[j]``.)
+
+    A pair is within the cut-off when ``d < max(D_h, S_j) + cutoff`` (``S_j = v_h T_h + CZ``
+    with SSM); the guiding capsules (``hg[j]``) have none at all (``n_guided < 0``) or none
+    with the last ``n_guided`` robot
+    capsules. Pair ``p`` (in the order j, then i) writes rows ``rows[f] + p`` of each family
+    ``f`` (-1: off) while ``p < cap``; the rows from the count to ``cap`` get ``G = 0, b = 0``.
+    Returns ``(pairs within the cut-off, min human h, min d [m], min SSM h)`` (+inf if none)."""
+    D_h, alpha_h, cutoff, n_guided = prm[0], prm[1], prm[2], int(prm[3])
+    ssm, T_h, alpha_s, CZ = prm[4] != 0.0, prm[5], prm[6], prm[7]
+    c, m = rc.shape[0], hc.shape[0]
+    count = 0
+    h_min = dist = h_ssm = math.inf
+    for j in range(m):
+        i_end = c if not hg[j] else (0 if n_guided < 0 else c - n_guided)
+        S_j = _capsule_speed(hvel, j) * T_h + CZ if ssm else -math.inf
+        thr = (S_j if S_j > D_h else D_h) + cutoff
+        bx = 0.5 * (hc[j, 0, 0] + hc[j, 1, 0])
+        by = 0.5 * (hc[j, 0, 1] + hc[j, 1, 1])
+        bz = 0.5 * (hc[j, 0, 2] + hc[j, 1, 2])
+        ex, ey, ez = hc[j, 1, 0] - bx, hc[j, 1, 1] - by, hc[j, 1, 2] - bz
+        reach_j = math.sqrt(ex * ex + ey * ey + ez * ez) + hr[j] + thr
+        for i in range(i_end):
+            # a bound first: the segments' midpoints less their half lengths and radii
+            ax = 0.5 * (rc[i, 0, 0] + rc[i, 1, 0]) - bx
+            ay = 0.5 * (rc[i, 0, 1] + rc[i, 1, 1]) - by
+            az = 0.5 * (rc[i, 0, 2] + rc[i, 1, 2]) - bz
+            fx, fy, fz = (
+                rc[i, 1, 0] - rc[i, 0, 0],
+                rc[i, 1, 1] - rc[i, 0, 1],
+                rc[i, 1, 2] - rc[i, 0, 2],
+            )
+            reach = reach_j + 0.5 * math.sqrt(fx * fx + fy * fy + fz * fz) + rr[i]
+            if ax * ax + ay * ay + az * az >= reach * reach:
+                continue
+            d, s, nx, ny, nz, dddt = capsule_pair(rc, rr, i, hc, hvel, hr, j)
+            if not d < thr:
+                continue
+            h = d - D_h
+            h_min = nanmin(h_min, h)
+            dist = nanmin(dist, d)
+            if ssm:
+                h_ssm = nanmin(h_ssm, d - S_j)
+            if count < cap:
+                _pair_rows(rj, i, s, nx, ny, nz, dddt, h, alpha_h, d - S_j, alpha_s, v_max[j],
+                           G, b, hv, rows, count)  # fmt: skip
+            count += 1
+    _zero_rows(G, b, hv, rows, count if count < cap else cap, cap, rj.shape[3])
+    return count, h_min, dist, h_ssm
 
 
 _OBSTACLE_FIELDS = ("point_radii", "obstacle_pos", "obstacle_vel")
@@ -334,3 +547,188 @@ class GoalBarrier(_CompiledBarrier):
         G, b, h = np.zeros((1, J.shape[1])), np.zeros(1), np.zeros(1)
         h_goal = goal_rows(f64(state.p), f64(state.goal_pos), J, self.xi_p, alpha, G, b, 0, h)
         return G, b, h, h_goal
+
+
+#: the record's fields the human barriers read: the robot's capsules and the person's
+HUMAN_FIELDS = (
+    "robot_capsules", "robot_capsule_jacobians", "robot_capsule_radii", "human_capsules",
+    "human_capsule_vel", "human_radii", "human_guiding",
+)  # fmt: skip
+
+
+class HumanBarrier(_CompiledBarrier):
+    """The person's capsules against the robot's, one row per pair within the cut-off
+    (:func:`human_rows`; ``d`` the distance between the two capsules' surfaces)::
+
+        h = d - D_min                          [m]
+        dh/dq = -n^T ((1 - s) J_a + s J_b)      the robot point's Jacobian (segment ends a, b)
+        dh/dt = n^T ((1 - t) v_0 + t v_1)       the person's point's exact velocity
+
+    Pairs within the cut-off: ``d < D_min + cutoff`` (with SSM, ``d < max(D_min, S_j) +
+    cutoff``); others have no row. The guiding hand and forearm (``human_guiding``) touch the
+    tool on purpose (they are the operator): by default (``guided_capsules`` None) they have no
+    rows at all, as the environment leaves them out of its distance and cost; with an integer
+    ``k`` they have none with the last ``k`` robot capsules of the record (the tool end) only,
+    and rows with the others (0: rows with every capsule). Row count varies with the state
+    (:meth:`n_rows`); the filter gives the family a fixed number of rows and fills the rest
+    with ``0 <= 0``.
+
+    ``ssm``: ``(T_r, T_s, C, Z_d, Z_r)`` of :class:`SSMBarrier` (they set the cut-off), or None;
+    ``m_R`` [kg], ``contact_area`` [m^2] and ``speed_limits`` (region -> v_max [m/s], replacing
+    Annex A's) for :class:`PFLBarrier` (:func:`filters.iso15066.region_limits`).
+    """
+
+    name = "human"
+    _block = 0  # which of human_rows' families this object returns
+
+    def __init__(
+        self,
+        D_min: float = 0.25,
+        alpha: float = 1.0,
+        cutoff: float = 0.3,
+        guided_capsules: int | None = None,
+        ssm: tuple[float, float, float, float, float] | None = None,
+        m_R: float | None = None,
+        contact_area: float | None = None,
+        speed_limits: Mapping[str, float] | None = None,
+    ):
+        super().__init__(alpha)
+        self.D_min, self.cutoff = float(D_min), float(cutoff)
+        self.guided_capsules = None if guided_capsules is None else int(guided_capsules)
+        self.ssm = None if ssm is None else tuple(float(v) for v in ssm)
+        T_r, T_s, C, Z_d, Z_r = self.ssm if self.ssm is not None else (0.0, 1.0, 0.0, 0.0, 0.0)
+        self.T_h, self.alpha_ssm, self.CZ = T_r + T_s, 1.0 / (T_r + 0.5 * T_s), C + Z_d + Z_r
+        from .iso15066 import UR10E_EFFECTIVE_MASS, region_limits
+
+        self.m_R = UR10E_EFFECTIVE_MASS if m_R is None else float(m_R)
+        limits = region_limits(self.m_R, contact_area)
+        self.region_speeds = {r: v for r, (_, _, v) in limits.items()}
+        self.region_speeds.update(speed_limits or {})
+
+    def params(self) -> np.ndarray:
+        """:func:`human_rows`' ``prm`` (:data:`HUMAN_PARAMS`)."""
+        ssm = 0.0 if self.ssm is None else 1.0
+        return np.array(
+            [self.D_min, self._alpha_human(), self.cutoff,
+             -1.0 if self.guided_capsules is None else self.guided_capsules, ssm, self.T_h,
+             self.alpha_ssm, self.CZ],
+        )  # fmt: skip
+
+    def _alpha_human(self) -> float:
+        return self.alpha
+
+    def speed_limits(self, state) -> np.ndarray:
+        """PFL's ``v_max`` [m/s] of each human capsule, from its region (``human_regions``);
+        raises :class:`~filters.exceptions.FilterInputError` for a region it does not know."""
+        try:
+            return np.array([self.region_speeds[str(r)] for r in state.human_regions], float)
+        except KeyError as exc:
+            from .exceptions import FilterInputError
+
+            raise FilterInputError(
+                f"state.human_regions has the unknown body region {exc.args[0]!r}; known: "
+                f"{tuple(self.region_speeds)} (filters.iso15066.REGION_AREAS)"
+            ) from None
+
+    def _arrays(self, state) -> tuple:
+        rc, rj, rr, hc, hvel, hr, hg = (getattr(state, f, None) for f in HUMAN_FIELDS)
+        hc = f64(hc)
+        hg = np.zeros(hc.shape[0], dtype=bool) if hg is None else np.asarray(hg, dtype=bool)
+        return f64(rc), f64(rj), f64(rr), hc, f64(hvel), f64(hr), np.ascontiguousarray(hg)
+
+    def _all(self, state, alpha: float, cap: int | None = None):
+        """``(G, b, h, count, (min h, min d, min SSM h))`` of every family, ``cap`` rows each;
+        ``alpha`` is this object's family's gain (SSM's ``alpha_s``, PFL's factor on v_max)."""
+        rc, rj, rr, hc, hvel, hr, hg = self._arrays(state)
+        prm = self.params()
+        if self._block < 2:
+            prm[1 if self._block == 0 else 6] = alpha
+        n = rj.shape[3]
+        v_max = np.zeros(hc.shape[0])
+        if self._block == 2:
+            v_max = self.speed_limits(state) if alpha == 1.0 else self.speed_limits(state) * alpha
+        if cap is None:  # count first
+            none = np.full(3, -1, dtype=np.int64)
+            cap = human_rows(rc, rj, rr, hc, hvel, hr, hg, v_max, prm, np.zeros((0, n)),
+                             np.zeros(0), none, 0, np.zeros(0))[0]  # fmt: skip
+        G, b, h = np.zeros((3 * cap, n)), np.zeros(3 * cap), np.zeros(3 * cap)
+        rows = np.array([0, cap, 2 * cap], dtype=np.int64)
+        out = human_rows(rc, rj, rr, hc, hvel, hr, hg, v_max, prm, G, b, rows, cap, h)
+        return G, b, h, out[0], out[1:]
+
+    def n_rows(self, state) -> int:
+        return int(self._all(state, self.alpha, 0)[3])
+
+    def _rows(self, state, alpha):
+        G, b, h, count, mins = self._all(state, alpha)
+        blk = slice(self._block * count, (self._block + 1) * count)
+        h_min = (mins[0], mins[2], float(np.min(h[blk], initial=math.inf)))[self._block]
+        return G[blk], b[blk], h[blk], h_min
+
+    def minima(self, state) -> tuple[float, float, float, int]:
+        """``(min h, smallest distance d [m], min SSM h, pairs)`` over the pairs within the
+        cut-off (+inf, 0 pairs if none)."""
+        _, _, _, count, mins = self._all(state, self.alpha, 0)
+        return mins[0], mins[1], mins[2], count
+
+
+class SSMBarrier(HumanBarrier):
+    """Speed and separation monitoring (ISO/TS 15066 5.5.4), one row per pair within the
+    cut-off: the separation ``d`` keeps the protective separation distance of
+    :func:`filters.iso15066.protective_separation`,
+    ``S_p = v_h (T_r + T_s) + v_r (T_r + T_s / 2) + C + Z_d + Z_r``, as a CBF::
+
+        h = d - S_j,   S_j = v_h T_h + CZ   (T_h = T_r + T_s, CZ = C + Z_d + Z_r)   [m]
+        row: min(0, dh/dt) + dh/dq q_dot + h / T_v >= 0      (T_v = T_r + T_s / 2)
+
+    (its ``alpha`` is ``1 / T_v``; ``compute_time_derivative`` gives ``min(0, dd/dt)``).
+
+    ``v_r = -dd/dq q_dot`` is the robot's speed towards the person at the closest points, linear
+    in ``q_dot``; times ``T_v`` the row is ``d >= S_j + T_v v_r - T_v min(0, dd/dt) >= S_p``: the
+    ISO inequality with the robot's share of ``S_p`` read from the command itself (so the row
+    is linear in ``q_dot``, and is a CBF with the class-K gain ``1 / T_v``: ``h >= 0`` is kept,
+    and with it ``d >= S_p`` for the commanded speed). ``v_h`` is the capsule's largest point
+    speed (:func:`_capsule_speed`: undirected, as ISO 13855's approach speed; it is held over
+    the step, so dh/dt and dh/dq leave its own rate out). Only the person's approach counts
+    (``min(0, dh/dt)``): a person moving away gives no credit. Simplifications: constant speeds
+    over ``T_r + T_s``, the stopping distance ``S_s = v_r T_s / 2`` (constant deceleration), no
+    separate sensor latency (put it in ``T_r``).
+    """
+
+    name = "ssm"
+    _block = 1
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.alpha_human, self.alpha = self.alpha, self.alpha_ssm  # the gain 1 / T_v
+
+    def _alpha_human(self) -> float:
+        return self.alpha_human
+
+
+class PFLBarrier(HumanBarrier):
+    """Power and force limiting (ISO/TS 15066 Annex A.3.2), one row per pair within the
+    cut-off: the robot's speed towards the person's capsule ``v_r = -dd/dq q_dot`` [m/s], with
+    the person's approach, stays within the region's ``v_max``
+    (:func:`filters.iso15066.speed_limit`: ``1/2 mu v_max^2 = E_max``)::
+
+        row: -dd/dq q_dot <= v_max + min(0, dd/dt)
+
+    so the transferable energy ``E = 1/2 mu v_rel^2`` of a contact at that pair stays within the
+    region's limit (``E_max = F_T^2 / (2 K)``, or ``(p_T A)^2 / (2 K)``). ``v_rel`` is the
+    closing speed of the two closest points, the robot's ``v_r`` less the person's
+    ``dd/dt`` where the person approaches (no credit for a person moving away): a person
+    approaching faster than ``v_max`` makes the row ask the robot to back off (with its slack,
+    the QP stays feasible). In the base class's terms its "h" is ``v_max`` [m/s] (``alpha`` 1)
+    and its "dh/dt" ``min(0, dd/dt)``.
+    """
+
+    name = "pfl"
+    _block = 2
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.alpha_human, self.alpha = self.alpha, 1.0  # b = min(0, dd/dt) + 1 * v_max
+
+    def _alpha_human(self) -> float:
+        return self.alpha_human

@@ -83,10 +83,11 @@ class FilterConfig:
       as the environment's ``safety_distance``; ``human_margin`` [m] kept on top (violations
       still counted at ``human_D_min``); ``alpha_human`` [1/s]; ``human_cutoff`` [m]: pairs
       get rows when ``d < max(D, S_j) + human_cutoff`` (``D = human_D_min + human_margin``,
-      ``S_j`` SSM's static part); ``human_guided_capsules``: the guiding hand and forearm
-      (``human_guiding``) have no rows with the last this many robot capsules of the record
-      (the tool end: with ``envs.POINT_GEOMS``, 4 is wrist 1, 2, 3 and the tool; 0: rows with
-      all of them); ``slack_weight_human`` for the three families below.
+      ``S_j`` SSM's static part); ``human_guided_capsules``: None (default), the guiding hand
+      and forearm (``human_guiding``: the operator) have no rows, as the environment's cost
+      leaves them out; an integer k: they have no rows with the last k robot capsules of the
+      record only (the tool end: with ``envs.POINT_GEOMS``, 4 is wrist 1, 2, 3 and the tool;
+      0: rows with all of them); ``slack_weight_human`` for the three families below.
     - ISO/TS 15066 (:mod:`filters.iso15066`), both off by default: ``ssm`` (speed and
       separation monitoring, :class:`filters.barriers.SSMBarrier`) with ``ssm_T_r`` [s] the
       reaction time (default 0.1 s: our assumption, the robot's safety system gives the real
@@ -155,7 +156,7 @@ class FilterConfig:
     human_margin: float = 0.0
     alpha_human: float = 1.0
     human_cutoff: float = 0.3
-    human_guided_capsules: int = 4
+    human_guided_capsules: int | None = None
     slack_weight_human: float = 1e6
     ssm: bool = False
     ssm_T_r: float = 0.1
@@ -212,8 +213,12 @@ class FilterConfig:
 
     def _check_human(self) -> None:
         v = self.human_guided_capsules
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise _err("human_guided_capsules", v, "must be an integer >= 0 (0: none exempt)")
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
+            raise _err(
+                "human_guided_capsules",
+                v,
+                "must be None (no rows) or an integer >= 0 (0: none exempt)",
+            )
         for name in ("human_D_min", "pfl_robot_mass", "pfl_contact_area"):
             if getattr(self, name) is not None:
                 ok = (lambda v: v >= 0) if name == "human_D_min" else (lambda v: v > 0)

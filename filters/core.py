@@ -15,8 +15,10 @@ sensor (a dropout of every entry); a non-finite entry in another field gives zer
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
+from collections.abc import Mapping
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -24,13 +26,23 @@ import qpsolvers
 
 from . import _kernels as K
 from .admittance import VariableAdmittance
-from .barriers import GoalBarrier, JointLimitBarrier, ObstacleBarrier, TableBarrier
+from .barriers import (
+    HUMAN_FIELDS,
+    HUMAN_PARAMS,
+    GoalBarrier,
+    HumanBarrier,
+    JointLimitBarrier,
+    ObstacleBarrier,
+    PFLBarrier,
+    SSMBarrier,
+    TableBarrier,
+)
 from .config import FilterConfig
 from .evaluation import evaluate
 from .exceptions import FilterInputError
 from .qp import QPAssembler, QPLayout, make_backend
 from .qp_backends import SOLVED, DaqpBackend, FilterQPBackend
-from .report import BarrierSummary, FilterReport, fallback_summary
+from .report import BarrierSummary, FilterReport, fallback_summary, human_values
 from .state import RobotState
 from .tank import EnergyTank
 
@@ -44,11 +56,41 @@ _STANDARD = {
     "joint_limits": JointLimitBarrier,
     "goal": GoalBarrier,
     "table": TableBarrier,
+    "human": HumanBarrier,
+    "ssm": SSMBarrier,
+    "pfl": PFLBarrier,
 }
 #: finish_step's codes -> the report's qp_status (None: the solver's own status)
 _STATUS = ("solved", None, "non_finite", "residual", None, "suboptimal")
 _STATE_FIELDS: tuple[str, ...] = ("q", "p", "J", "points", "point_jacobians", "point_radii")
 _STATE_FIELDS += ("obstacle_pos", "obstacle_vel")
+#: a human family's rows come in blocks of this many (the layout grows by a block when more pairs
+#: are within the cut-off, and shrinks after _SHRINK_STEPS steps with fewer)
+_ROW_BLOCK, _SHRINK_STEPS = 4, 250
+_NO_HUMAN = (None, None, None)  # the summary's human values without a person
+
+
+def _blocks(count: float) -> int:
+    """Rows for ``count`` pairs: whole blocks of :data:`_ROW_BLOCK`."""
+    return -(-int(count) // _ROW_BLOCK) * _ROW_BLOCK
+
+
+def _with_families(L: QPLayout, extra: list[tuple[str, int]], hard: Mapping[str, bool]) -> QPLayout:
+    """``L`` with the row families ``extra`` (name, rows) after its own and before the
+    passivity row, each with a slack per row unless ``hard[name]``."""
+    if not extra:
+        return L
+    row, col = L.n_rows - (L.passivity is not None), L.n + L.n_slack
+    fams = list(L.families)
+    for name, m in extra:
+        cols = None if hard.get(name, False) else slice(col, col + m)
+        col += 0 if cols is None else m
+        fams.append((name, slice(row, row + m), cols))
+        row += m
+    pas = None if L.passivity is None else row
+    return dataclasses.replace(
+        L, n_slack=col - L.n, n_rows=row + (pas is not None), passivity=pas, families=tuple(fams)
+    )
 
 
 class _Packed(NamedTuple):
@@ -59,7 +101,7 @@ class _Packed(NamedTuple):
     daqp: DaqpBackend | None  # the DAQP backend whose inputs the build kernel writes
     ib: np.ndarray
     dflat: np.ndarray
-    rows: tuple[int, int]  # obstacle and table rows
+    rows: tuple[int, int, int]  # obstacle and table rows, rows of each human family
     M: np.ndarray  # the admittance's gains they were made for (compared by identity)
     D: np.ndarray
     version: int  # of the barriers (a barrier replaced) they were made for
@@ -110,6 +152,11 @@ class SafetyFilter:
             self.barriers["table"] = TableBarrier(cfg.table_margin, cfg.alpha_table)
             self._slack_weights["table"] = cfg.slack_weight_table
         self._table = cfg.table_margin is not None
+        self._human = cfg.human_D_min is not None  # rows with the person's capsules
+        if cfg.human_D_min is not None:
+            self._add_human_barriers(cfg, cfg.human_D_min + cfg.human_margin)
+        self._h_cap = self._h_low = 0  # rows per human family; steps that needed fewer
+        self._v_max: dict[tuple, np.ndarray] = {}  # PFL's speed limits by the regions
         self._qd_max = np.asarray(cfg.qd_max, dtype=float)
         # with a joint-limit margin the barrier's h < 0 no longer marks a violation: the limits
         self._q_limits = None if cfg.q_margin == 0.0 else (cfg.q_min, cfg.q_max)
@@ -120,9 +167,24 @@ class SafetyFilter:
         n_fam = len(self.barriers) - (0 if cfg.goal_task else 1)
         self._fp = np.zeros(self._offsets[-1] + n_fam)  # the kernels' floats
         self._no_table = (np.zeros((0, 3)), np.zeros((0, 3, n)), 0.0)
+        self._no_human = (K._NO_RC, np.zeros((0, 2, 3, n)), K._NO_V, K._NO_RC, K._NO_RC, K._NO_V,
+                          K._NO_HG, K._NO_V)  # fmt: skip
         self._assembler: QPAssembler | None = None
         self._packed: _Packed | None = None
         self.reset()
+
+    def _add_human_barriers(self, cfg: FilterConfig, D: float) -> None:
+        """The human rows, and SSM's and PFL's if configured (:class:`HumanBarrier`)."""
+        ssm = (cfg.ssm_T_r, cfg.ssm_T_s, cfg.ssm_C, cfg.ssm_Z_d, cfg.ssm_Z_r) if cfg.ssm else None
+        families = (("human", HumanBarrier, True), ("ssm", SSMBarrier, cfg.ssm))
+        for name, cls, on in (*families, ("pfl", PFLBarrier, cfg.pfl)):
+            if on:
+                self.barriers[name] = cls(
+                    D, cfg.alpha_human, cfg.human_cutoff,
+                    cfg.human_guided_capsules, ssm, cfg.pfl_robot_mass, cfg.pfl_contact_area,
+                    cfg.pfl_speed_limits,
+                )  # fmt: skip
+                self._slack_weights[name] = cfg.slack_weight_human
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -222,39 +284,37 @@ class SafetyFilter:
         not match the kernels' signatures."""
         points = state.points
         tp, tj, th = self._table_fields(state) if self._table else self._no_table
+        hum = self._human_fields(state) if self._human else None
         if type(points) is not np.ndarray or points.ndim != 2 or type(tp) is not np.ndarray:
             raise _NeedsConversion
         pk, fp, adm, n, backend = self._packed, self._fp, self.admittance, self.n, self._backend
-        rows = (points.shape[0], tp.shape[0])
+        rows = (points.shape[0], tp.shape[0], self._h_cap)
         if pk is None or pk.rows != rows or pk.version != self.barriers.version:
             pk = self._pack(*rows)
         elif pk.M is not adm.M or pk.D is not adm.D:  # new gain arrays
             pk = self._pack(*rows)
-        asm = pk.asm
         if adm.schedule is not None:
             o_M, o_D = self._offsets[1:3]
             fp[o_M : o_M + 6], fp[o_D : o_D + 6] = adm.gains(state.t)
         if self._qdd_dt is not None:  # else constant: written once
-            asm.set_bounds(*self.bounds())
+            pk.asm.set_bounds(*self.bounds())
         T_before = fp[K.S_T] = self.tank.energy
         q_ref, v_new, q_safe = np.empty(n), np.empty(6), np.empty(n)
-        try:
-            if self._table:
-                code = self.kernels[0](
-                    state.dt, q_nom, state.q, state.p, state.J, points, state.point_jacobians,
-                    state.point_radii, state.obstacle_pos, state.obstacle_vel, state.goal_pos,
-                    state.wrench, adm.v_a, tp, tj, th, asm._flat, fp, pk.ib, pk.dflat, q_ref, v_new,
-                )  # fmt: skip
-            else:
-                code = self.kernels[7](
-                    state.dt, q_nom, state.q, state.p, state.J, points, state.point_jacobians,
-                    state.point_radii, state.obstacle_pos, state.obstacle_vel, state.goal_pos,
-                    state.wrench, adm.v_a, asm._flat, fp, pk.ib, pk.dflat, q_ref, v_new,
-                )  # fmt: skip
-        except TypeError:  # no compiled signature matched: nothing ran
-            raise _NeedsConversion from None
+        code = self._build(state, q_nom, points, tp, tj, th, hum, pk, q_ref, v_new)
+        if code == K.NEED_ROWS:  # more human pairs within the cut-off than rows: more rows
+            self._h_cap, self._h_low = _blocks(fp[K.O_N_PAIRS]), 0
+            pk = self._pack(rows[0], rows[1], self._h_cap)
+            if self._qdd_dt is not None:
+                pk.asm.set_bounds(*self.bounds())
+            code = self._build(state, q_nom, points, tp, tj, th, hum, pk, q_ref, v_new)
         if code != K.OK:
             return self._bad_input(state, q_nom, T_before, t_start)
+        if self._h_cap:  # fewer rows after _SHRINK_STEPS steps that needed fewer
+            need = _blocks(fp[K.O_N_PAIRS])
+            self._h_low = self._h_low + 1 if need < self._h_cap else 0
+            if self._h_low >= _SHRINK_STEPS:
+                self._h_cap, self._h_low = need, 0
+        asm = pk.asm
         summary = None if pk.std else self._write_rows(state, asm, T_before)
         x, status, found = self._solve(asm, pk.daqp, backend)
         try:
@@ -268,13 +328,17 @@ class SafetyFilter:
             )
         # fp's outputs, in the order of filters._kernels.O_W .. O_CORRECTION
         (W, W_raw, h_goal, h_obs, h_jl, h_table, dist, rep, dropout, stale, _, max_res,
-         objective, flow, T, passive, correction) = fp[: K.N_OUTPUTS].tolist()  # fmt: skip
+         objective, flow, T, passive, correction, _, h_hum, d_hum, h_ssm,
+         ) = fp[: K.N_OUTPUTS].tolist()  # fmt: skip
         cfg = self.config
         if summary is None:  # (_make: the tuple without NamedTuple's keyword handling)
             summary = BarrierSummary._make((
                 h_obs, h_jl, h_goal, h_table if self._table else None, dist, T_before, cfg.eps,
                 cfg.D_min, state.obstacle_radius,
                 None if self._q_limits is None else self.outside_limits(state.q), False,
+                *(_NO_HUMAN if hum is None else human_values(
+                    h_hum, d_hum, h_ssm, cfg.ssm, cfg.human_cutoff)),
+                cfg.human_D_min,
             ))  # fmt: skip
         status = _STATUS[code] or status
         fallback = status != "solved"
@@ -295,6 +359,62 @@ class SafetyFilter:
         report.step_time_s = _pc() - t_start
         return q_safe.copy()
 
+    def _build(self, state, q_nom, points, tp, tj, th, hum, pk: _Packed, q_ref, v_new) -> int:
+        """The build kernel for the record (with or without table rows and a person); raises
+        :class:`_NeedsConversion` if no compiled signature matches (nothing ran)."""
+        adm, fp, flat, ib, dflat = self.admittance, self._fp, pk.asm._flat, pk.ib, pk.dflat
+        try:
+            if self._table:
+                return self.kernels[0](
+                    state.dt, q_nom, state.q, state.p, state.J, points, state.point_jacobians,
+                    state.point_radii, state.obstacle_pos, state.obstacle_vel, state.goal_pos,
+                    state.wrench, adm.v_a, tp, tj, th, *(hum or self._no_human), flat, fp, ib,
+                    dflat, q_ref, v_new,
+                )  # fmt: skip
+            if hum is not None:
+                return self.kernels[8](
+                    state.dt, q_nom, state.q, state.p, state.J, points, state.point_jacobians,
+                    state.point_radii, state.obstacle_pos, state.obstacle_vel, state.goal_pos,
+                    state.wrench, adm.v_a, *hum, flat, fp, ib, dflat, q_ref, v_new,
+                )  # fmt: skip
+            return self.kernels[7](
+                state.dt, q_nom, state.q, state.p, state.J, points, state.point_jacobians,
+                state.point_radii, state.obstacle_pos, state.obstacle_vel, state.goal_pos,
+                state.wrench, adm.v_a, flat, fp, ib, dflat, q_ref, v_new,
+            )  # fmt: skip
+        except TypeError:  # no compiled signature matched: nothing ran
+            raise _NeedsConversion from None
+
+    def _human_fields(self, state) -> tuple | None:
+        """The build kernel's human arrays of the record (:data:`filters.barriers.HUMAN_FIELDS`
+        and PFL's speed limits), or None without a person; raises if the robot's capsules are
+        missing, :class:`_NeedsConversion` for arrays of another type."""
+        hc = getattr(state, "human_capsules", None)
+        if hc is None:
+            return None
+        if type(hc) is not np.ndarray:
+            raise _NeedsConversion
+        m = hc.shape[0]
+        if m == 0:
+            return None
+        rc, rj, rr, _, hvel, hr, hg = (getattr(state, f, None) for f in HUMAN_FIELDS)
+        if rc is None or rj is None or rr is None:
+            raise FilterInputError(
+                "the human rows (FilterConfig.human_D_min) need the record's robot_capsules, "
+                "robot_capsule_jacobians and robot_capsule_radii with a person in it "
+                f"(human_capsules has {m} capsules); got None"
+            )
+        if hg is None:
+            hg = np.zeros(m, dtype=bool)
+        if self.config.pfl:
+            key = tuple(np.asarray(state.human_regions).tolist())
+            v_max = self._v_max.get(key)
+            if v_max is None:
+                v_max = self._v_max[key] = self.barriers["pfl"].speed_limits(state)
+        else:
+            v_max = hr
+        return rc, rj, rr, hc, hvel, hr, hg, v_max
+
     def _solve(self, asm: QPAssembler, daqp: DaqpBackend | None, backend) -> tuple[Any, str, bool]:
         """``(x, status, solved)`` of the backend on the problem (``x`` an array, empty for
         none); with ``daqp``, its solve of the inputs the build kernel wrote."""
@@ -313,17 +433,20 @@ class SafetyFilter:
             x = _NO_X if x is None else np.asarray(x, dtype=float)
         return x, status, status == "found" or status == "solved"
 
-    def _pack(self, k: int, c: int) -> _Packed:
-        """The assembler for ``k`` obstacle and ``c`` table rows (made again when they change),
+    def _pack(self, k: int, c: int, h: int = 0) -> _Packed:
+        """The assembler for ``k`` obstacle, ``c`` table and ``h`` rows per human family (made
+        again when they change),
         the kernels' ``ib`` and parameters in ``fp``; with the standard barriers, DAQP and
         constant bounds, the DAQP backend whose inputs the build kernel writes."""
         cfg, fp, n, adm, backend = self.config, self._fp, self.n, self.admittance, self._backend
         asm = self._assembler
-        if asm is None or asm.layout.obstacle.stop != k or self._packed_rows != (k, c):
+        if asm is None or asm.layout.obstacle.stop != k or self._packed_rows != (k, c, h):
             hard = {name: math.isinf(w) for name, w in self._slack_weights.items()}
             L = QPLayout.build(n, k, goal=cfg.goal_task, passivity=cfg.use_tank, hard=hard, table=c)
+            fams = [f for f in K.HUMAN_FAMILIES if f in self.barriers] if h else []
+            L = _with_families(L, [(f, h) for f in fams], hard)
             asm = self._assembler = QPAssembler(L, self._slack_weights)
-            self._packed_rows = (k, c)
+            self._packed_rows = (k, c, h)
         if self._qdd_dt is None:  # constant bounds: written once, now
             asm.set_bounds(*self.bounds())
         std = all(type(b) is _STANDARD.get(name) for name, b in self.barriers.items())
@@ -335,6 +458,7 @@ class SafetyFilter:
         values["slack_weight_sum"] = asm.slack_weight_sum
         if std:  # the barriers' own parameters, for their rows
             values.update(self._barrier_params())
+        values.update(self._human_params())  # the pairs are counted on every path
         fp[K.P_DT : K.P_DT + len(K.FP_PARAMS)] = [
             math.nan if values[name] is None else float(values[name]) for name in K.FP_PARAMS
         ]
@@ -342,12 +466,13 @@ class SafetyFilter:
         fp[o_M : o_M + 6], fp[o_D : o_D + 6] = adm.M, adm.D
         self._packed = _Packed(
             asm, std, daqp, K.pack_layout(asm, c, std, daqp),
-            _NO_X if daqp is None else daqp._dflat, (k, c), adm.M, adm.D, self.barriers.version,
-            fp[o_slack:], fp[o_frep : o_frep + 3], fp[o_ftank : o_ftank + 6],
+            _NO_X if daqp is None else daqp._dflat, (k, c, h), adm.M, adm.D, self.barriers.version,
+            fp[o_slack : o_slack + len(asm.layout.families)], fp[o_frep : o_frep + 3],
+            fp[o_ftank : o_ftank + 6],
         )  # fmt: skip
         return self._packed
 
-    _packed_rows = (0, 0)
+    _packed_rows = (0, 0, 0)
 
     def _barrier_params(self) -> dict[str, float]:
         """The standard barriers' parameters (:data:`filters._kernels.FP_PARAMS`), and their
@@ -367,6 +492,12 @@ class SafetyFilter:
             "table_margin": math.nan if table is None else table.margin,
         }
 
+    def _human_params(self) -> dict[str, float]:
+        """:data:`filters.barriers.HUMAN_PARAMS` of the human barrier (NaN without one)."""
+        human = self.barriers.get("human")
+        prm = [math.nan] * len(HUMAN_PARAMS) if human is None else human.params().tolist()
+        return dict(zip(HUMAN_PARAMS, prm, strict=True))
+
     def _table_fields(self, state):
         """``(table_points, table_point_jacobians, table_height)`` of the record (raises on a
         missing or misshapen one)."""
@@ -382,10 +513,19 @@ class SafetyFilter:
         values = {}
         for name, _rows, _cols in asm.layout.families:
             G_view, h_view = asm.rows(name)
-            G_view[...], h_view[...], values[name] = self.barriers[name].compute_rows(state)
+            G, h_rhs, values[name] = self.barriers[name].compute_rows(state)
+            if name in K.HUMAN_FAMILIES:  # as many rows as pairs, the rest 0 <= 0
+                G_view[...], h_view[...] = 0.0, 0.0
+                G_view, h_view = G_view[: len(h_rhs)], h_view[: len(h_rhs)]
+            G_view[...], h_view[...] = G, h_rhs
         h_goal = (
             values["goal"][0] if "goal" in values else GoalBarrier(self.config.xi_p).minimum(state)
         )
+        human = self.barriers.get("human")
+        h_human: tuple[float | None, float | None, float | None] = _NO_HUMAN
+        if human is not None and self._human_fields(state) is not None:
+            h, d, h_ssm, _ = human.minima(state)
+            h_human = human_values(h, d, h_ssm, self.config.ssm, self.config.human_cutoff)
         return BarrierSummary(
             float(_min_reduce(values["obstacle"])),
             float(_min_reduce(values["joint_limits"])),
@@ -397,6 +537,9 @@ class SafetyFilter:
             self.config.D_min,
             float(state.obstacle_radius),
             self.outside_limits(state.q),
+            False,
+            *h_human,
+            self.config.human_D_min,
         )
 
     # ------------------------------------------------------------------ bad input
@@ -448,7 +591,34 @@ class SafetyFilter:
             raise FilterInputError(f"state.dt = {state.dt!r} differs from FilterConfig.dt = {dt!r}")
         fields = _STATE_FIELDS + (("goal_pos",) if self.config.goal_task else ())
         bad = next((f for f in fields if not np.isfinite(getattr(state, f)).all()), None)
-        return bad or (self._check_table(state) if self._table else None)
+        bad = bad or (self._check_table(state) if self._table else None)
+        return bad or (self._check_human(state) if self._human else None)
+
+    def _check_human(self, state) -> str | None:
+        """The record's human fields (raises on a misshapen one); the first non-finite field
+        name, or None (also without a person)."""
+        if self._human_fields(state) is None:
+            return None
+        m, n = np.shape(state.human_capsules)[0], self.n
+        c = np.shape(state.robot_capsules)[0] if np.ndim(state.robot_capsules) == 3 else -1
+        shapes = {
+            "robot_capsules": (c, 2, 3), "robot_capsule_jacobians": (c, 2, 3, n),
+            "robot_capsule_radii": (c,), "human_capsules": (m, 2, 3),
+            "human_capsule_vel": (m, 2, 3), "human_radii": (m,),
+        }  # fmt: skip
+        guiding: Any = getattr(state, "human_guiding", None)
+        if (
+            c < 1 or any(np.shape(getattr(state, f)) != v for f, v in shapes.items())
+            or (guiding is not None and np.shape(guiding) != (m,))
+        ):  # fmt: skip
+            got = ", ".join(f"{f} {np.shape(getattr(state, f))}" for f in shapes)
+            raise FilterInputError(
+                f"state record has wrong human shapes: expected robot_capsules (c, 2, 3) with "
+                f"c >= 1, robot_capsule_jacobians (c, 2, 3, {n}), robot_capsule_radii (c,), "
+                f"human_capsules and human_capsule_vel (m, 2, 3), human_radii and human_guiding "
+                f"(m,); got {got}, human_guiding {np.shape(guiding)}"
+            )
+        return next((f for f in shapes if not np.isfinite(getattr(state, f)).all()), None)
 
     def _check_table(self, state) -> str | None:
         """The record's table fields (raises on a missing or misshapen one); the first
@@ -502,4 +672,9 @@ def _as_float64(state) -> RobotState:
         table_height=float(getattr(state, "table_height", 0.0)),
         table_points=conv("table_points"),
         table_point_jacobians=conv("table_point_jacobians"),
+        **{name: conv(name) for name in HUMAN_FIELDS if name != "human_guiding"},
+        human_regions=getattr(state, "human_regions", None),
+        human_guiding=None
+        if (g := getattr(state, "human_guiding", None)) is None
+        else np.ascontiguousarray(g, dtype=bool),
     )

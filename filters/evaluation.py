@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .barriers import GoalBarrier, JointLimitBarrier, ObstacleBarrier, TableBarrier
-from .report import summary_dicts
+from .barriers import GoalBarrier, HumanBarrier, JointLimitBarrier, ObstacleBarrier, TableBarrier
+from .report import human_values, summary_dicts
 
-__all__ = ["barrier_minima", "evaluate"]
+__all__ = ["barrier_minima", "evaluate", "human_minima"]
 
 _min_reduce = np.minimum.reduce
 
@@ -48,6 +48,31 @@ def table_min(f, state) -> float | None:
     return float(_min_reduce(table.compute_barrier(state)))
 
 
+def human_minima(f, state) -> tuple[float | None, float | None, float | None]:
+    """``(min h_human, smallest distance [m], min h_ssm)`` over the pairs within the cut-off of
+    the filter ``f``'s human barrier (+inf for none; ``h_ssm`` None without SSM), or Nones
+    without a person or human rows: one compiled call (the barrier object's otherwise)."""
+    human = f.barriers.get("human")
+    if human is None:
+        return None, None, None
+    from .core import _NeedsConversion
+
+    try:
+        hum = f._human_fields(state)
+    except _NeedsConversion:  # another type: the barrier object converts
+        hum = ()
+    if hum is None:
+        return None, None, None
+    if type(human) is HumanBarrier and hum:
+        try:
+            _, h, d, h_ssm = f.kernels[9](*hum, human.params())
+            return human_values(h, d, h_ssm, human.ssm is not None, human.cutoff)
+        except TypeError:  # no such compiled signature: the object converts
+            pass
+    h, d, h_ssm, _ = human.minima(state)
+    return human_values(h, d, h_ssm, human.ssm is not None, human.cutoff)
+
+
 def evaluate(f, state) -> tuple[dict[str, float], dict[str, bool], float, float]:
     """``(cbf, violation, cost, obstacle_distance)`` of ``state`` for filter ``f``, with
     ``cbf["tank"] = T - eps`` for the current tank energy, and ``cbf["table"]`` with a table
@@ -56,4 +81,7 @@ def evaluate(f, state) -> tuple[dict[str, float], dict[str, bool], float, float]
     cfg = f.config
     h_table, T, radius = table_min(f, state), f.tank.energy, state.obstacle_radius
     outside = f.outside_limits(state.q)
-    return summary_dicts(h_obs, h_jl, h_goal, h_table, dist, T, cfg.eps, cfg.D_min, radius, outside)
+    return summary_dicts(
+        h_obs, h_jl, h_goal, h_table, dist, T, cfg.eps, cfg.D_min, radius, outside, False,
+        *human_minima(f, state), cfg.human_D_min,
+    )  # fmt: skip

@@ -18,7 +18,10 @@ class BarrierSummary(NamedTuple):
     obstacle distance [m], the tank energy ``T`` [J] and the thresholds. ``outside_limits``:
     whether a joint is outside ``[q_min, q_max]`` when a joint-limit margin keeps ``h < 0`` from
     telling (None without one). ``fallback``: a step on a state the filter could not use (no
-    violation counted)."""
+    violation counted). With a person in the record and human rows: ``h_human`` and ``h_ssm``
+    (None without SSM) the smallest values over the pairs within the cut-off (+inf for none),
+    ``human_distance`` [m] their smallest surface distance, ``human_D_min`` [m] its threshold
+    (``FilterConfig.human_D_min``); None without."""
 
     h_obstacle: float
     h_joint_limits: float
@@ -31,15 +34,39 @@ class BarrierSummary(NamedTuple):
     obstacle_radius: float
     outside_limits: bool | None = None
     fallback: bool = False
+    h_human: float | None = None
+    human_distance: float | None = None
+    h_ssm: float | None = None
+    human_D_min: float | None = None
 
 
 def summary_dicts(
-    h_obs, h_jl, h_goal, h_table, dist, T, eps, D_min, obstacle_radius, outside=None, fallback=False
+    h_obs,
+    h_jl,
+    h_goal,
+    h_table,
+    dist,
+    T,
+    eps,
+    D_min,
+    obstacle_radius,
+    outside=None,
+    fallback=False,
+    h_human=None,
+    human_distance=None,
+    h_ssm=None,
+    human_D_min=None,
 ) -> tuple[dict[str, float], dict[str, bool], float, float]:
-    """``(cbf, violation, cost, obstacle_distance)`` (the fields of :class:`BarrierSummary`)."""
+    """``(cbf, violation, cost, obstacle_distance)`` (the fields of :class:`BarrierSummary`):
+    with a person, ``cbf["human"]`` (and ``cbf["ssm"]``) and ``violation["human"]``, the surface
+    distance below ``human_D_min``, counted in ``cost``."""  # fmt: skip
     cbf = {"obstacle": h_obs, "joint_limits": h_jl, "goal": h_goal, "tank": T - eps}
     if h_table is not None:
         cbf["table"] = h_table
+    if h_human is not None:
+        cbf["human"] = h_human
+        if h_ssm is not None:
+            cbf["ssm"] = h_ssm
     if fallback:
         return cbf, {}, 0.0, dist
     v_obstacle = dist < D_min
@@ -54,6 +81,9 @@ def summary_dicts(
         "tank": v_tank,
     }
     cost = 1.0 if (v_obstacle or v_collision or v_joint_limits or v_tank) else 0.0
+    if h_human is not None and human_distance is not None and human_D_min is not None:
+        violation["human"] = v_human = human_distance < human_D_min
+        cost = 1.0 if v_human else cost
     return cbf, violation, cost, dist
 
 
@@ -137,6 +167,15 @@ class FilterReport:
             info["solve_time_s"] = self.solve_time_s
             info["step_time_s"] = self.step_time_s
         return info
+
+
+def human_values(h, d, h_ssm, ssm: bool, cutoff: float) -> tuple[float, float, float | None]:
+    """The summary's ``(h_human, human_distance, h_ssm)`` from the kernel's minima over the
+    pairs within the cut-off: with none (+inf), ``h_human`` and ``h_ssm`` are reported as
+    ``cutoff``, a finite lower bound for ``h_human`` (``info`` stays finite); ``h_ssm`` is None
+    without SSM."""
+    inf = math.inf
+    return (cutoff if h == inf else h, d, None if not ssm else (cutoff if h_ssm == inf else h_ssm))
 
 
 #: the summary of a step on a state the filter could not use (its values unknown)

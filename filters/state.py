@@ -38,6 +38,20 @@ class RobotState:
         table_points: the lowest surface point of each robot link (c, 3) [m], or None; read only
             with a table barrier (``FilterConfig.table_margin``).
         table_point_jacobians: their Jacobians ``d(table_points)/dq`` (c, 3, n) [m/rad], or None.
+        robot_capsules: the robot's link capsules as segments, their end points (c, 2, 3) [m],
+            or None; read only with a person (``human_capsules`` not empty) and human rows
+            (``FilterConfig.human_D_min``).
+        robot_capsule_jacobians: the end points' translational Jacobians (c, 2, 3, n) [m/rad]
+            (each end fixed to its link), or None.
+        robot_capsule_radii: the capsules' radii (c,) [m], or None.
+        human_capsules: the person's capsules, their segments' end points (m, 2, 3) [m], or
+            None (no person; so is m = 0).
+        human_radii: their radii (m,) [m], or None.
+        human_capsule_vel: the end points' exact velocities (m, 2, 3) [m/s], or None.
+        human_regions: each capsule's body region (m,) (str, a key of
+            :data:`filters.iso15066.REGION_AREAS`), or None; read only with PFL rows.
+        human_guiding: (m,) bool, True for the capsules that touch the tool on purpose (the
+            guiding hand and forearm), or None (none guides).
     """
 
     t: float
@@ -57,3 +71,11 @@ class RobotState:
     table_height: float = 0.0
     table_points: np.ndarray | None = None
     table_point_jacobians: np.ndarray | None = None
+    robot_capsules: np.ndarray | None = None
+    robot_capsule_jacobians: np.ndarray | None = None
+    robot_capsule_radii: np.ndarray | None = None
+    human_capsules: np.ndarray | None = None
+    human_radii: np.ndarray | None = None
+    human_capsule_vel: np.ndarray | None = None
+    human_regions: np.ndarray | None = None
+    human_guiding: np.ndarray | None = None

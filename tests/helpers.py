@@ -115,6 +115,50 @@ def ur10e_state(
 Q_HOME = np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.0])
 
 
+def robot_capsules(q: np.ndarray):
+    """``(robot_capsules (5, 2, 3), robot_capsule_jacobians (5, 2, 3, 6), radii (5,))`` of the
+    small model: links 2..6, each end's Jacobian as a point fixed to the link."""
+    Ts = frames(np.asarray(q, dtype=float))
+    ends, jacs = [], []
+    for link in (2, 3, 4, 5, 6):
+        a, b = Ts[link - 1][:3, 3], Ts[link][:3, 3]
+        ends.append([a, b])
+        jacs.append([point_jacobian(Ts, a, link), point_jacobian(Ts, b, link)])
+    return np.array(ends), np.array(jacs), np.full(5, LINK_RADIUS)
+
+
+def human_record(q, caps, vel=None, radii=None, regions=None, guiding=None, **kw) -> RobotState:
+    """:func:`ur10e_state` with the robot's capsules and a person of ``m`` capsules ``caps``
+    (m, 2, 3), their end points' velocities ``vel`` (0), radii (0.05 m), regions (forearm) and
+    guiding flags (none)."""
+    caps = np.asarray(caps, dtype=float)
+    m = caps.shape[0]
+    rc, rj, rr = robot_capsules(q)
+    s = ur10e_state(q, **kw)
+    return dataclasses.replace(
+        s,
+        robot_capsules=rc,
+        robot_capsule_jacobians=rj,
+        robot_capsule_radii=rr,
+        human_capsules=caps,
+        human_radii=np.full(m, 0.05) if radii is None else np.asarray(radii, dtype=float),
+        human_capsule_vel=np.zeros((m, 2, 3)) if vel is None else np.asarray(vel, dtype=float),
+        human_regions=np.array(["forearm"] * m if regions is None else regions),
+        human_guiding=np.zeros(m, bool) if guiding is None else np.asarray(guiding, bool),
+    )
+
+
+def arm_near_robot(q, rng: np.random.Generator, m: int = 3, spread: float = 0.35):
+    """``m`` random capsules (m, 2, 3) of 0.1-0.3 m around the middle of the robot's forearm
+    (within ``spread``), and random end-point velocities (m, 2, 3) [m/s]."""
+    rc, _, _ = robot_capsules(q)
+    centre = 0.5 * (rc[1, 0] + rc[1, 1])
+    a = centre + rng.uniform(-spread, spread, (m, 3))
+    d = rng.normal(size=(m, 3))
+    d *= rng.uniform(0.1, 0.3, (m, 1)) / np.linalg.norm(d, axis=1, keepdims=True)
+    return np.stack([a, a + d], axis=1), rng.uniform(-1.0, 1.0, (m, 2, 3))
+
+
 def cartesian_state(
     x,
     obstacle_pos=(5.0, 5.0, 5.0),

@@ -103,13 +103,9 @@ def test_robot_state_record_has_the_documented_shapes():
     filters_state = pytest.importorskip("filters.state")
     import dataclasses
 
-    # (the environment's record may lead by the person's fields, envs.collab_ur10e.HUMAN_FIELDS,
-    # until the filter's record has them too)
-    filter_fields = [f.name for f in dataclasses.fields(filters_state.RobotState)]
-    env_fields = [f.name for f in dataclasses.fields(envs.RobotState)]
-    n = len(filter_fields)
-    assert env_fields[:n] == filter_fields
-    assert set(env_fields[n:]) <= set(envs.collab_ur10e.HUMAN_FIELDS)
+    assert [f.name for f in dataclasses.fields(filters_state.RobotState)] == [
+        f.name for f in dataclasses.fields(envs.RobotState)
+    ]
 
 
 def test_robot_state_buffers_are_reused_and_copy_detaches():

@@ -94,6 +94,7 @@ def test_protective_separation_distance():
         ("human_D_min", -0.25, ">= 0"),
         ("human_guided_capsules", -1, "integer >= 0"),
         ("human_guided_capsules", 1.5, "integer >= 0"),
+        ("human_guided_capsules", True, "integer >= 0"),
         ("slack_weight_human", 0.0, "> 0"),
         ("pfl_robot_mass", 0.0, "> 0"),
         ("pfl_contact_area", -1e-4, "> 0"),
