@@ -156,7 +156,7 @@ class SafetyFilter:
         if cfg.human_D_min is not None:
             self._add_human_barriers(cfg, cfg.human_D_min + cfg.human_margin)
         self._h_cap = self._h_low = 0  # rows per human family; steps that needed fewer
-        self._v_max: dict[tuple, np.ndarray] = {}  # PFL's speed limits by the regions
+        self._v_max: dict[Any, np.ndarray] = {}  # PFL's speed limits by the regions
         self._qd_max = np.asarray(cfg.qd_max, dtype=float)
         # with a joint-limit margin the barrier's h < 0 no longer marks a violation: the limits
         self._q_limits = None if cfg.q_margin == 0.0 else (cfg.q_min, cfg.q_max)
@@ -397,7 +397,11 @@ class SafetyFilter:
         m = hc.shape[0]
         if m == 0:
             return None
-        rc, rj, rr, _, hvel, hr, hg = (getattr(state, f, None) for f in HUMAN_FIELDS)
+        rc = getattr(state, "robot_capsules", None)
+        rj = getattr(state, "robot_capsule_jacobians", None)
+        rr = getattr(state, "robot_capsule_radii", None)
+        hvel, hr = state.human_capsule_vel, state.human_radii
+        hg = getattr(state, "human_guiding", None)
         if rc is None or rj is None or rr is None:
             raise FilterInputError(
                 "the human rows (FilterConfig.human_D_min) need the record's robot_capsules, "
@@ -407,7 +411,8 @@ class SafetyFilter:
         if hg is None:
             hg = np.zeros(m, dtype=bool)
         if self.config.pfl:
-            key = tuple(np.asarray(state.human_regions).tolist())
+            r = state.human_regions  # the key: the regions' bytes (cheaper than a tuple)
+            key = (r.dtype.str, r.shape, r.tobytes()) if type(r) is np.ndarray else tuple(r)
             v_max = self._v_max.get(key)
             if v_max is None:
                 v_max = self._v_max[key] = self.barriers["pfl"].speed_limits(state)
