@@ -4,8 +4,10 @@ after it, built from the functions the objects use (:mod:`filters.barriers`,
 
 * :func:`build_step`: the input checks (detect only: the Python checks then raise or name the
   field), the F/T sample (dropout, stale), the admittance and ``J^+ v_a``, the objective, the
-  standard barriers' rows (unless the filter has barriers of other classes), the passivity row,
-  DAQP's inputs when DAQP solves.
+  standard barriers' rows (unless the filter has barriers of other classes), the rows with the
+  person (:func:`filters.barriers.human_rows`: the pairs within the cut-off are counted on
+  every path; :data:`NEED_ROWS` when the layout has too few rows for them, and the filter packs
+  a larger problem and builds again), the passivity row, DAQP's inputs when DAQP solves.
 * :func:`finish_step`: the checks of the answer, the command (clipped, the passivity repair) or
   zero velocity, the anti-wind-up, the tank.
 

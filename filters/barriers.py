@@ -5,8 +5,11 @@ A barrier ``h(q, t)`` (m values) gives the rows ``-dh/dq q_dot - delta <= dh/dt 
 and ``*_value`` functions below, which the objects, the compiled step (:mod:`filters._kernels`)
 and :meth:`filters.SafetyFilter.evaluate` call: each writes rows ``row ..`` of ``G`` (``-dh/dq``,
 first ``n`` columns) and ``b`` (``dh/dt + alpha h``), the values into ``hv``, and returns the
-smallest ``h`` (the obstacle also the smallest distance). A user's barrier derives from
-:class:`Barrier` and implements ``compute_barrier`` / ``compute_jacobian`` in numpy, as in pink.
+smallest ``h`` (the obstacle also the smallest distance). The rows with the person (the robot's
+and the person's capsules: :class:`HumanBarrier`, and ISO/TS 15066's :class:`SSMBarrier` and
+:class:`PFLBarrier`) are one function, :func:`human_rows`, for all three. A user's barrier
+derives from :class:`Barrier` and implements ``compute_barrier`` / ``compute_jacobian`` in numpy,
+as in pink.
 """
 
 from __future__ import annotations

@@ -6,6 +6,11 @@ rows before it; the checks of the answer, the command, the anti-wind-up and the 
 Barriers of other classes (a user's) write their rows from the objects
 (:meth:`filters.barriers.Barrier.compute_rows`) into the same problem; the rest is the same.
 
+With a person in the record (``human_capsules`` not empty) and ``FilterConfig.human_D_min`` set
+(the default), the families ``human`` (and ``ssm``, ``pfl`` if configured) get one row per pair
+of capsules within the cut-off: their rows come in blocks of four (made larger on the step that
+needs them, smaller after 250 steps that need fewer), the unused ones ``0 <= 0``.
+
 Faults: a non-finite wrench entry is a dropout (the admittance sees 0, the tank the last valid
 value and only losses); a sample repeated bit for bit ``wrench_stale_steps`` times is a frozen
 sensor (a dropout of every entry); a non-finite entry in another field gives zero velocity and
