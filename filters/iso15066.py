@@ -6,10 +6,12 @@ Source: ISO/TS 15066:2016, "Robots and robotic devices - Collaborative robots", 
 region, transient contact at twice that; Table A.3: the effective spring constant ``K`` and the
 effective mass ``m_H`` per body region; A.3.2: the two-body model of a transient contact) and
 clause 5.5.4 (the protective separation distance, eq. (1)-(2), after ISO 13855). The standard is
-not freely available and was not read for this module: the numbers of :data:`BODY_MODEL` are as
-they are reproduced, identically, in secondary sources (e.g. arXiv:2311.13814, Table 1, and the
-ISO/TS 15066 summaries of several robot makers). Check them against the standard's tables before
-a result that depends on them is quoted in a risk assessment.
+not freely available and was not read for this module: the numbers of :data:`BODY_MODEL` (force,
+pressure, stiffness, mass) are the tables as they are commonly reproduced (robot makers' ISO/TS
+15066 summaries, the literature on PFL), written down from those reproductions without a second
+check against a copy of the standard; the pressure column is the smallest quasi-static pressure
+of the body locations of each region. Check every value against Tables A.2 and A.3 before a
+result that depends on them is quoted in a risk assessment.
 
 Power and force limiting (A.3.2): a robot of effective mass ``m_R`` hitting a free body region
 of effective mass ``m_H`` and stiffness ``K`` at the relative speed ``v_rel`` transfers the
