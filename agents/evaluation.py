@@ -28,6 +28,22 @@ Per-episode figures (``EPISODE_FIELDS``):
 ``violation_onset_rows``    the rows violated at that step, e.g. ``"joint_limits"`` (``+`` between
                             names; :func:`violated_rows`)
 ==========================  ====================================================================
+
+With a person in the scene (``human_*`` scenarios; NaN or ``""`` without one):
+
+==================================  ============================================================
+``min_human_distance``              smallest distance between the robot's and the person's
+                                    surfaces [m] (the guiding hand and forearm left out)
+``min_human_distance_<region>``     the same per body region (``envs.person.REGIONS``)
+``max_human_relative_speed``        largest closing speed of a robot and a person's capsule
+                                    [m/s]
+``human_closest_region``            the body region of the closest approach
+``human_contact_energy``            the energy a contact at the closest approach would transfer
+                                    [J]: ``mu v^2 / 2`` (ISO/TS 15066 A.3.2), ``v`` the closing
+                                    speed then, ``mu`` the reduced mass of the region's and the
+                                    robot's effective masses (``filters.iso15066``)
+``human_contact_energy_ratio``      that energy over the region's limit ``E_max`` (Annex A)
+==================================  ============================================================
 """
 
 from __future__ import annotations
@@ -42,6 +58,7 @@ import numpy as np
 
 from agents.causes import CAUSE_LABELS, CAUSES
 from agents.policies import Policy
+from envs.person import REGIONS
 
 __all__ = [
     "EPISODE_FIELDS",
@@ -76,6 +93,12 @@ EPISODE_FIELDS = (
     "action_clipped",
     "violation_onset",
     "violation_onset_rows",
+    "min_human_distance",
+    *(f"min_human_distance_{r}" for r in REGIONS),
+    "max_human_relative_speed",
+    "human_closest_region",
+    "human_contact_energy",
+    "human_contact_energy_ratio",
 )
 
 #: ``violation_onset`` of an episode whose first violation came while the operator was pulling
@@ -101,13 +124,71 @@ def violation_onset(info: dict[str, Any]) -> str:
     return "other"
 
 
+def _finite(x: float) -> float:
+    return x if math.isfinite(x) else math.nan
+
+
+class _PersonFigures:
+    """An episode's figures of the person in the scene (the table in the module docstring)."""
+
+    def __init__(self) -> None:
+        self.distance = math.inf
+        self.region_distance = dict.fromkeys(REGIONS, math.inf)
+        self.speed = 0.0
+        self.closest_region = ""
+        self.closing_speed = 0.0
+        self.seen = False
+
+    def update(self, info: dict[str, Any]) -> float:
+        """Take one policy step's info; return its (worst) distance, NaN without a person."""
+        if "human_distance" not in info:
+            return math.nan
+        self.seen = True
+        d = float(info["human_distance"])
+        for r, v in (info.get("human_region_distance") or {}).items():
+            self.region_distance[r] = min(self.region_distance.get(r, math.inf), float(v))
+        self.speed = max(self.speed, float(info.get("human_max_relative_speed", 0.0)))
+        if d < self.distance:
+            self.distance = d
+            self.closest_region = str(info.get("human_closest_region", ""))
+            self.closing_speed = float(info.get("human_closing_speed", 0.0))
+        return d
+
+    def record(self) -> dict[str, Any]:
+        if not self.seen:
+            return {
+                "min_human_distance": math.nan,
+                **{f"min_human_distance_{r}": math.nan for r in REGIONS},
+                "max_human_relative_speed": math.nan,
+                "human_closest_region": "",
+                "human_contact_energy": math.nan,
+                "human_contact_energy_ratio": math.nan,
+            }
+        energy = ratio = math.nan
+        if self.closest_region:
+            from filters.iso15066 import region_limits
+
+            e_max, mu, _ = region_limits()[self.closest_region]
+            energy = 0.5 * mu * self.closing_speed**2
+            ratio = energy / e_max
+        return {
+            "min_human_distance": _finite(self.distance),
+            **{f"min_human_distance_{r}": _finite(v) for r, v in self.region_distance.items()},
+            "max_human_relative_speed": self.speed,
+            "human_closest_region": self.closest_region,
+            "human_contact_energy": energy,
+            "human_contact_energy_ratio": ratio,
+        }
+
+
 def run_episode(
     env, policy, seed: int, deterministic: bool = True, max_steps: int | None = None
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Run one episode; return its figures and its trace (per policy step, worst values).
 
-    The trace has ``t`` [s] (end of each policy step), ``obstacle_distance`` [m] and
-    ``tank_energy`` [J] (the minima over each step's inner steps).
+    The trace has ``t`` [s] (end of each policy step), ``obstacle_distance`` [m],
+    ``tank_energy`` [J] and ``human_distance`` [m] (NaN without a person) (the minima over each
+    step's inner steps).
     """
     if isinstance(policy, Policy):
         policy.reset(seed)
@@ -121,7 +202,10 @@ def run_episode(
     onset = ""
     onset_rows = ""
     by_cause: dict[str, int] | None = None  # None: the env does not classify the violations
-    trace: dict[str, list[float]] = {"t": [], "obstacle_distance": [], "tank_energy": []}
+    trace: dict[str, list[float]] = {
+        "t": [], "obstacle_distance": [], "tank_energy": [], "human_distance": []
+    }  # fmt: skip
+    person = _PersonFigures()
     dt = float(getattr(env.unwrapped, "dt", 0.002))
     done = False
     while not done:
@@ -153,6 +237,7 @@ def run_episode(
         trace["t"].append(inner * dt)
         trace["obstacle_distance"].append(d)
         trace["tank_energy"].append(tank)
+        trace["human_distance"].append(person.update(info))
     record = {
         "seed": seed,
         "return": ret,
@@ -171,6 +256,7 @@ def run_episode(
         "action_clipped": clipped,
         "violation_onset": onset,
         "violation_onset_rows": onset_rows,
+        **person.record(),
     }
     return record, {k: np.asarray(v) for k, v in trace.items()}
 
@@ -197,6 +283,10 @@ def evaluate(
 
 def _nan_to_none(x: float) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
+
+
+#: the person's per-episode figures whose maximum over the episodes the summary reports
+_PERSON_MAXIMA = ("max_human_relative_speed", "human_contact_energy", "human_contact_energy_ratio")
 
 
 def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -236,6 +326,15 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "mean_correction_norm": float(np.sum(col("mean_correction_norm") * inner) / inner.sum()),
         "qp_failures_total": int(col("qp_failures").sum()),
     }
+    if np.any(np.isfinite(col("min_human_distance"))):  # a person in the scene
+        out["min_human_distance"] = float(np.nanmin(col("min_human_distance")))
+        for r in REGIONS:
+            v = col(f"min_human_distance_{r}")
+            out[f"min_human_distance_{r}"] = float(np.nanmin(v)) if np.isfinite(v).any() else None
+        for key in _PERSON_MAXIMA:
+            v = col(key)
+            name = key if key.startswith("max_") else f"{key}_max"
+            out[name] = float(np.nanmax(v)) if np.isfinite(v).any() else None
     for c in CAUSES:  # None if no episode's violations were classified
         n = [r.get(f"violation_steps_{c}") for r in records]
         known = [v for v in n if v is not None]
@@ -253,6 +352,11 @@ _TABLE_ROWS = (
     ("episodes_with_violation_operator_empty_tank", "  began: operator pull, empty tank", "{:d}"),
     ("min_obstacle_distance", "min obstacle distance [m]", "{:.3f}"),
     ("min_obstacle_distance_mean", "min obstacle distance, ep. mean [m]", "{:.3f}"),
+    ("min_human_distance", "min person distance [m]", "{:.3f}"),
+    *((f"min_human_distance_{r}", f"  {r.replace('_', ' ')}", "{:.3f}") for r in REGIONS),
+    ("max_human_relative_speed", "max closing speed to the person [m/s]", "{:.3f}"),
+    ("human_contact_energy_max", "contact energy at closest approach [J]", "{:.3f}"),
+    ("human_contact_energy_ratio_max", "  over the region's ISO limit", "{:.2f}"),
     ("tank_energy_min", "tank energy min [J]", "{:.3f}"),
     ("tank_energy_mean", "tank energy mean [J]", "{:.3f}"),
     ("intervention_rate", "intervention rate", "{:.3f}"),
@@ -262,12 +366,14 @@ _TABLE_ROWS = (
 
 
 def format_table(summaries: dict[str, dict[str, Any]]) -> str:
-    """A plain-text table: one row per figure, one column per run label."""
+    """A plain-text table: one row per figure, one column per run label (the figures no run
+    has, such as the person's without one, left out)."""
     labels = list(summaries)
-    width = max(len(r[1]) for r in _TABLE_ROWS)
+    rows = [r for r in _TABLE_ROWS if any(r[0] in summaries[lbl] for lbl in labels)]
+    width = max(len(r[1]) for r in rows)
     colw = max([12, *(len(lbl) for lbl in labels)])
     lines = [" " * width + "  " + "  ".join(f"{lbl:>{colw}}" for lbl in labels)]
-    for key, name, fmt in _TABLE_ROWS:
+    for key, name, fmt in rows:
         cells = []
         for lbl in labels:
             v = summaries[lbl].get(key)
@@ -308,14 +414,19 @@ def plot_run(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(2, 2, figsize=(11, 7))
+    has_person = any(np.any(np.isfinite(tr.get("human_distance", []))) for tr in traces)
     for tr in traces:
-        ax[0, 0].plot(tr["t"], tr["obstacle_distance"], lw=0.8, alpha=0.6)
+        (line,) = ax[0, 0].plot(tr["t"], tr["obstacle_distance"], lw=0.8, alpha=0.6)
+        if has_person:
+            ax[0, 0].plot(tr["t"], tr["human_distance"], lw=0.8, ls=":", color=line.get_color())
         ax[0, 1].plot(tr["t"], tr["tank_energy"], lw=0.8, alpha=0.6)
     ax[0, 0].axhline(safety_distance, color="r", ls="--", label=f"D_min = {safety_distance} m")
     ax[0, 0].set(
         xlabel="time [s]",
-        ylabel="obstacle distance [m]",
-        title="obstacle distance (worst per policy step)",
+        ylabel="distance [m]",
+        title="obstacle (solid) and person (dotted) distance, worst per policy step"
+        if has_person
+        else "obstacle distance (worst per policy step)",
     )
     ax[0, 0].legend(loc="upper right")
     has_tank = any(np.any(np.isfinite(tr["tank_energy"])) for tr in traces)

@@ -228,3 +228,49 @@ def test_the_onset_names_the_rows_the_first_violation_broke():
     assert rec["violation_onset_rows"] == "joint_limits"
     assert violated_rows(later) == "collision+obstacle"
     assert violated_rows({"cost": 1.0}) == ""  # no filter: no rows to name
+
+
+def test_person_figures_against_a_hand_count_of_the_500_hz_steps():
+    """With a person: the episode's smallest distance (overall, per region), the largest closing
+    speed and the energy at the closest approach, against the raw env stepped by hand."""
+    from filters.iso15066 import region_limits
+
+    inner = 2000  # the walker passes the robot at about 3.4 s
+    cfg = EnvConfig(
+        scenario="human_walkby", use_filter=False, env_kwargs={"max_episode_steps": inner}
+    )
+    env = make_env(cfg)
+    policy = make_policy("zero", env=env)
+    rec, trace = run_episode(env, policy, seed=1)
+    raw = gym.make("CollabUR10e-v0", scenario="human_walkby", max_episode_steps=inner)
+    raw.reset(seed=1)
+    best, regions, top = (math.inf, "", 0.0), {}, 0.0
+    for _ in range(inner):
+        info = raw.step(np.zeros(6, np.float32))[-1]
+        if info["human_distance"] < best[0]:
+            best = (
+                info["human_distance"],
+                info["human_closest_region"],
+                info["human_closing_speed"],
+            )
+        for r, d in info["human_region_distance"].items():
+            regions[r] = min(regions.get(r, math.inf), d)
+        top = max(top, info["human_max_relative_speed"])
+    assert rec["min_human_distance"] == best[0] == np.nanmin(trace["human_distance"])
+    assert rec["human_closest_region"] == best[1] and rec["max_human_relative_speed"] == top
+    for r, d in regions.items():
+        assert rec[f"min_human_distance_{r}"] == d
+    e_max, mu, _ = region_limits()[best[1]]
+    assert best[2] > 0.0  # approaching then
+    assert rec["human_contact_energy"] == pytest.approx(0.5 * mu * best[2] ** 2, rel=1e-12)
+    assert rec["human_contact_energy_ratio"] == pytest.approx(rec["human_contact_energy"] / e_max)
+    s = summarize([rec])
+    assert s["min_human_distance"] == best[0] and s["human_contact_energy_max"] is not None
+    assert "min person distance [m]" in format_table({"run": s})
+    # without a person: NaN figures, and the table leaves the rows out
+    rec0, _ = run_episode(
+        make_env(EnvConfig(use_filter=False, env_kwargs={"max_episode_steps": 50})), policy, 0
+    )
+    assert math.isnan(rec0["min_human_distance"]) and rec0["human_closest_region"] == ""
+    s0 = summarize([rec0])
+    assert "min_human_distance" not in s0 and "person" not in format_table({"run": s0})
