@@ -289,6 +289,28 @@ def _nan_to_none(x: float) -> float | None:
 _PERSON_MAXIMA = ("max_human_relative_speed", "human_contact_energy", "human_contact_energy_ratio")
 
 
+def _person_summary(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The person's figures over the episodes (none without a person, or for records made
+    before they existed)."""
+
+    def col(key: str) -> np.ndarray:
+        return np.asarray([r.get(key, math.nan) for r in records], dtype=np.float64)
+
+    def worst(key: str, reduce) -> float | None:
+        v = col(key)
+        return float(reduce(v[np.isfinite(v)])) if np.isfinite(v).any() else None
+
+    if worst("min_human_distance", np.min) is None:
+        return {}
+    out = {
+        "min_human_distance": worst("min_human_distance", np.min),
+        **{f"min_human_distance_{r}": worst(f"min_human_distance_{r}", np.min) for r in REGIONS},
+    }
+    for key in _PERSON_MAXIMA:
+        out[key if key.startswith("max_") else f"{key}_max"] = worst(key, np.max)
+    return out
+
+
 def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Aggregate episode records: rates, means, totals and worst values."""
     if not records:
@@ -326,15 +348,7 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "mean_correction_norm": float(np.sum(col("mean_correction_norm") * inner) / inner.sum()),
         "qp_failures_total": int(col("qp_failures").sum()),
     }
-    if np.any(np.isfinite(col("min_human_distance"))):  # a person in the scene
-        out["min_human_distance"] = float(np.nanmin(col("min_human_distance")))
-        for r in REGIONS:
-            v = col(f"min_human_distance_{r}")
-            out[f"min_human_distance_{r}"] = float(np.nanmin(v)) if np.isfinite(v).any() else None
-        for key in _PERSON_MAXIMA:
-            v = col(key)
-            name = key if key.startswith("max_") else f"{key}_max"
-            out[name] = float(np.nanmax(v)) if np.isfinite(v).any() else None
+    out.update(_person_summary(records))
     for c in CAUSES:  # None if no episode's violations were classified
         n = [r.get(f"violation_steps_{c}") for r in records]
         known = [v for v in n if v is not None]
