@@ -23,6 +23,7 @@ at the call, before anything runs.
 from __future__ import annotations
 
 import math
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -762,7 +763,7 @@ def _piqp_expand(xr, nr, cols, G, h, slack_col, x):
             x[c] = t if t > 0.0 else 0.0
 
 
-_KERNELS = None
+_KERNELS: Kernels | None = None
 
 
 def _say_if_compiling() -> None:
@@ -784,11 +785,24 @@ def _say_if_compiling() -> None:
         print("filters: compiling the filter's kernels, once: ~20 s", file=sys.stderr, flush=True)
 
 
-def kernels() -> tuple:
-    """The compiled ``(build_step, finish_step, _daqp_inputs, _piqp_reduce, _piqp_expand,
-    barrier_minima, table_minimum, build_step_free, build_step_human, human_minima)``, made on
-    the first call (loaded from
-    numba's on-disk cache, or compiled once after an install or an edit of this package)."""
+class Kernels(NamedTuple):
+    """The compiled functions, by name (:func:`kernels`)."""
+
+    build_step: Any  # the step's build with the table rows (and the person's, if any)
+    finish_step: Any
+    daqp_inputs: Any
+    piqp_reduce: Any
+    piqp_expand: Any
+    barrier_minima: Any
+    table_minimum: Any
+    build_step_free: Any  # without table rows or a person
+    build_step_human: Any  # with the person's rows, without table rows
+    human_minima: Any
+
+
+def kernels() -> Kernels:
+    """The compiled :class:`Kernels`, made on the first call (loaded from numba's on-disk cache,
+    or compiled once after an install or an edit of this package)."""
     global _KERNELS
     if _KERNELS is None:
         _say_if_compiling()
@@ -811,5 +825,5 @@ def kernels() -> tuple:
             (build_step_human, i8(*state, *human, v, v, iv, v, v, v)),
             (human_minima, t.UniTuple(f8, 4)(*human, v)),
         )
-        _KERNELS = tuple(jit(fn, signature=sig) for fn, sig in sigs)
+        _KERNELS = Kernels(*(jit(fn, signature=sig) for fn, sig in sigs))
     return _KERNELS

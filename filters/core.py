@@ -325,12 +325,12 @@ class SafetyFilter:
         summary = None if pk.std else self._write_rows(state, asm, T_before)
         x, status, found = self._solve(asm, pk, backend)
         try:
-            code = self.kernels[1](
+            code = self.kernels.finish_step(
                 x, found, asm._flat, fp, pk.ib, q_ref, q_nom, state.J, v_new, q_safe
             )
         except TypeError:  # an answer of another dtype or layout, or read-only: a copy
             x = np.array(x, dtype=float)
-            code = self.kernels[1](
+            code = self.kernels.finish_step(
                 x, found, asm._flat, fp, pk.ib, q_ref, q_nom, state.J, v_new, q_safe
             )
         # fp's outputs, in the order of filters._kernels.O_W .. O_CORRECTION
@@ -372,19 +372,19 @@ class SafetyFilter:
         adm, fp, flat, ib, dflat = self.admittance, self._fp, pk.asm._flat, pk.ib, pk.dflat
         try:
             if self._table:
-                return self.kernels[0](
+                return self.kernels.build_step(
                     state.dt, q_nom, state.q, state.p, state.J, points, state.point_jacobians,
                     state.point_radii, state.obstacle_pos, state.obstacle_vel, state.goal_pos,
                     state.wrench, adm.v_a, tp, tj, th, *(hum or self._no_human), flat, fp, ib,
                     dflat, q_ref, v_new,
                 )  # fmt: skip
             if hum is not None:
-                return self.kernels[8](
+                return self.kernels.build_step_human(
                     state.dt, q_nom, state.q, state.p, state.J, points, state.point_jacobians,
                     state.point_radii, state.obstacle_pos, state.obstacle_vel, state.goal_pos,
                     state.wrench, adm.v_a, *hum, flat, fp, ib, dflat, q_ref, v_new,
                 )  # fmt: skip
-            return self.kernels[7](
+            return self.kernels.build_step_free(
                 state.dt, q_nom, state.q, state.p, state.J, points, state.point_jacobians,
                 state.point_radii, state.obstacle_pos, state.obstacle_vel, state.goal_pos,
                 state.wrench, adm.v_a, flat, fp, ib, dflat, q_ref, v_new,

@@ -21,7 +21,7 @@ def barrier_minima(f, state) -> tuple[float, float, float, float]:
     xi_p = f.config.xi_p
     if type(obstacle) is ObstacleBarrier and type(jl) is JointLimitBarrier:
         try:
-            return f.kernels[5](
+            return f.kernels.barrier_minima(
                 state.points, state.point_radii, state.obstacle_pos, state.q, jl.scale, jl.q_max,
                 jl.q_min, obstacle.D_min, obstacle.xi_s, state.p, state.goal_pos, xi_p,
             )  # fmt: skip
@@ -41,7 +41,7 @@ def table_min(f, state) -> float | None:
     tp, th = getattr(state, "table_points", None), getattr(state, "table_height", None)
     if type(table) is TableBarrier:
         try:
-            return f.kernels[6](tp, th, table.margin)
+            return f.kernels.table_minimum(tp, th, table.margin)
         except TypeError:  # another type, or missing: the checks below raise or convert
             pass
     f._check_table(state)
@@ -65,7 +65,7 @@ def human_minima(f, state) -> tuple[float | None, float | None, float | None]:
         return None, None, None
     if type(human) is HumanBarrier and hum:
         try:
-            _, h, d, h_ssm = f.kernels[9](*hum, human.params())
+            _, h, d, h_ssm = f.kernels.human_minima(*hum, human.params())
             return human_values(h, d, h_ssm, human.ssm is not None, human.cutoff)
         except TypeError:  # no such compiled signature: the object converts
             pass

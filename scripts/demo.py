@@ -192,6 +192,7 @@ def plot_runs(path: str, runs: list[dict]) -> None:
             ax[1, col].text(
                 0.5, 0.5, "no tank: filter off", ha="center", transform=ax[1, col].transAxes
             )
+            ax[1, col].set_yticks([])
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -35,7 +35,9 @@ from filters.solvers.daqp import DaqpBackend
 from filters.solvers.piqp import PiqpBackend
 from filters.solvers.proxqp import cap_redundant_rows
 
-BUILD, FINISH, DAQP_INPUTS, PIQP_REDUCE, PIQP_EXPAND = _kernels.kernels()[:5]
+_K = _kernels.kernels()
+BUILD, FINISH, DAQP_INPUTS = _K.build_step, _K.finish_step, _K.daqp_inputs
+PIQP_REDUCE, PIQP_EXPAND = _K.piqp_reduce, _K.piqp_expand
 
 CONFIGS = {
     "default": {},

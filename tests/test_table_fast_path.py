@@ -13,7 +13,7 @@ from helpers import assert_same_step, oracle_filter, random_states
 
 from filters import FilterInputError, SafetyFilter, _kernels
 
-BUILD, TABLE_MIN = _kernels.kernels()[0], _kernels.kernels()[6]
+BUILD, TABLE_MIN = _kernels.kernels().build_step, _kernels.kernels().table_minimum
 
 TABLE_CONFIGS = {
     "default": {"table_margin": 0.02},

@@ -85,7 +85,7 @@ class DaqpBackend(ShapedBackend):
         self._ready = False
 
     def _solve(self, P, q, G, h, lb, ub):
-        inputs = _kernels.kernels()[2]
+        inputs = _kernels.kernels().daqp_inputs
         buffers = (self._row_mode, self._G, self._bupper, self._blower)
         try:
             flags = inputs(G, h, lb, ub, *buffers, P, self._P_last)

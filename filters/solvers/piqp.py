@@ -56,7 +56,8 @@ class PiqpBackend(ShapedBackend):
         self._dims: tuple[int, int] | None = None  # (nr, mr) of the last PIQP setup
 
     def _solve(self, P, q, G, h, lb, ub):
-        reduce, expand = _kernels.kernels()[3:5]
+        k = _kernels.kernels()
+        reduce, expand = k.piqp_reduce, k.piqp_expand
         buffers = (self._slack_col, self._Pr, self._qr, self._Gr, self._hr, self._lbr, self._ubr)
         try:
             nr, mr = reduce(P, q, G, h, lb, ub, *buffers, self._cols, self._rows)
