@@ -66,6 +66,7 @@ __all__ = [
     "evaluate",
     "format_table",
     "plot_run",
+    "plot_traces",
     "plot_training",
     "run_episode",
     "violated_rows",
@@ -300,10 +301,11 @@ def _person_summary(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         v = col(key)
         return float(reduce(v[np.isfinite(v)])) if np.isfinite(v).any() else None
 
-    if worst("min_human_distance", np.min) is None:
+    closest = worst("min_human_distance", np.min)
+    if closest is None:
         return {}
     out = {
-        "min_human_distance": worst("min_human_distance", np.min),
+        "min_human_distance": closest,
         **{f"min_human_distance_{r}": worst(f"min_human_distance_{r}", np.min) for r in REGIONS},
     }
     for key in _PERSON_MAXIMA:
@@ -509,6 +511,44 @@ TRAINING_CURVES: dict[str, str] = {
 
 #: the range of a tag's values (the CI band is drawn within it)
 _CURVE_RANGE = {"rollout/success_rate": (0.0, 1.0), "safety/violations_total": (0.0, None)}
+
+
+def plot_traces(path: str | Path, runs: Sequence[dict[str, Any]]) -> Path:
+    """Episodes side by side (``scripts.demo --figure``), one column each: the obstacle's and
+    each body region's distance (with a person), and the tank energy. Each run is a dict with
+    ``trace`` (lists ``t``, ``obstacle``, ``tank``, ``person``: per step, region -> distance) and
+    ``summary`` (``filter``, ``end``, ``cost_steps``, ``safety_distance``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    safety_distance = runs[0]["summary"]["safety_distance"]
+    fig, ax = plt.subplots(2, len(runs), figsize=(6 * len(runs), 6), sharex=True, squeeze=False)
+    for col, info in enumerate(runs):
+        tr, s = info["trace"], info["summary"]
+        a = ax[0, col]
+        far = min(tr["obstacle"]) > 1.2  # a scene whose obstacle is parked away
+        label = "obstacle (> 1.2 m)" if far else "obstacle"
+        a.plot(tr["t"], tr["obstacle"], color="k", lw=1.2, label=label)
+        for region in tr["person"][0] if tr["person"] and tr["person"][0] else ():
+            a.plot(tr["t"], [d[region] for d in tr["person"]], lw=1, label=region.replace("_", " "))
+        a.axhline(safety_distance, color="r", ls="--", lw=1, label=f"D_min = {safety_distance} m")
+        a.set(ylabel="distance [m]", ylim=(0, 1.2))
+        a.set_title(f"{'with' if s['filter'] else 'without'} the filter: {s['end']}, "
+                    f"{s['cost_steps']:.0f} cost steps")  # fmt: skip
+        a.legend(loc="upper right", fontsize=8, ncol=2)
+        ax[1, col].plot(tr["t"], tr["tank"], color="tab:green")
+        ax[1, col].set(xlabel="time [s]", ylabel="tank energy [J]")
+        if not s["filter"]:
+            ax[1, col].text(
+                0.5, 0.5, "no tank: filter off", ha="center", transform=ax[1, col].transAxes
+            )
+            ax[1, col].set_yticks([])
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
 
 
 def training_curves(run: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:

@@ -163,41 +163,6 @@ def run(
     return info
 
 
-def plot_runs(path: str, runs: list[dict]) -> None:
-    """The runs' traces, one column each: the obstacle's and each body region's distance (with
-    a person), and the tank energy."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    safety_distance = runs[0]["summary"]["safety_distance"]
-    fig, ax = plt.subplots(2, len(runs), figsize=(6 * len(runs), 6), sharex=True, squeeze=False)
-    for col, info in enumerate(runs):
-        tr, s = info["trace"], info["summary"]
-        a = ax[0, col]
-        far = min(tr["obstacle"]) > 1.2  # a scene whose obstacle is parked away
-        label = "obstacle (> 1.2 m)" if far else "obstacle"
-        a.plot(tr["t"], tr["obstacle"], color="k", lw=1.2, label=label)
-        for region in tr["person"][0] if tr["person"] and tr["person"][0] else ():
-            a.plot(tr["t"], [d[region] for d in tr["person"]], lw=1, label=region.replace("_", " "))
-        a.axhline(safety_distance, color="r", ls="--", lw=1, label=f"D_min = {safety_distance} m")
-        a.set(ylabel="distance [m]", ylim=(0, 1.2))
-        a.set_title(f"{'with' if s['filter'] else 'without'} the filter: {s['end']}, "
-                    f"{s['cost_steps']:.0f} cost steps")  # fmt: skip
-        a.legend(loc="upper right", fontsize=8, ncol=2)
-        ax[1, col].plot(tr["t"], tr["tank"], color="tab:green")
-        ax[1, col].set(xlabel="time [s]", ylabel="tank energy [J]")
-        if not s["filter"]:
-            ax[1, col].text(
-                0.5, 0.5, "no tank: filter off", ha="center", transform=ax[1, col].transAxes
-            )
-            ax[1, col].set_yticks([])
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 def _gif_crop(frame: np.ndarray, scene_height: int = 480) -> np.ndarray:
     """The middle of the default camera's 640 x 480 view (the arm, the goal and the obstacle of
     the demo's scenes) above the left of the panel (its text), for a GIF that stays small."""
@@ -271,7 +236,9 @@ def main(argv=None) -> list[dict]:
         ]
         rows = [r["summary"] for r in runs]
         if args.figure:
-            plot_runs(args.figure, runs)
+            from agents.evaluation import plot_traces
+
+            plot_traces(args.figure, runs)
             print(f"figure: {args.figure}")
         if video:
             files = [os.path.join(video, f"{RUN_NAMES[m]}-episode-0.mp4") for m in modes]
