@@ -72,11 +72,18 @@ OBSERVATIONS = ("full", "task")
 #:   through by about 1e-6 rad, which without the margin counted as a violation; hard rows
 #:   measured worse (RESULTS.md): where a limit and the obstacle conflict, the obstacle's rows
 #:   gave way entirely.
+#: * ``slack_weight_joint_limits = 1e8``, above the obstacle's 1e6: the obstacle's CBF makes the
+#:   robot flee a distant obstacle that comes fast (0.8-0.9 m away), and where that flight
+#:   points into a joint limit, equal weights let the limit give way as much as the obstacle's
+#:   row, which costs nothing that far away. At 1e8 the limit holds (slack 1.8 -> 0.03 on the
+#:   recorded states) and the PPO-Lagrangian agents' joint-limit violations under the filter are
+#:   gone; ``chase_obstacle`` stays at 0 violations (RESULTS.md, "The violations that are left").
 RL_FILTER_CONFIG: dict[str, Any] = {
     "D_margin": 0.05,
     "q_margin": 0.05,
     "table_margin": 0.02,
     "K_rep": 0.0,
+    "slack_weight_joint_limits": 1e8,
     "q_min": [
         -6.283185307179586,
         -3.141592653589793,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
@@ -312,8 +313,46 @@ def test_env_config_builds_the_filter_from_its_fields():
     assert preset.D_margin == RL_FILTER_CONFIG["D_margin"] and preset.q_margin == 0.05
     assert preset.table_margin == 0.02 and "table" in preset_filter.barriers
     assert preset.q_min[1] == -np.pi and preset.q_max[1] == 0.0  # upper arm above horizontal
-    assert preset.K_rep == 0.0 and preset.slack_weight_joint_limits == 1e6
+    assert preset.K_rep == 0.0 and preset.slack_weight_joint_limits == 1e8
     bare = make_env(EnvConfig(filter_config={}), monitor=False).get_wrapper_attr("filter")
     assert bare.config.D_margin == 0.0
     with pytest.raises(FilterConfigError, match="D_min"):
         make_env(EnvConfig(filter_config={"D_min": -1.0}), monitor=False)
+
+
+#: a state of the shipped agent's (a scan of stochastic episodes, RESULTS.md "The violations that
+#: are left"): the obstacle 0.83 m away and closing fast, the escape the obstacle's rows ask for
+#: pointing into a joint limit
+_FLIGHT_STATE = {
+    "q": [3.2626074042277944, -1.9259849209753277, 2.3956559092634255, -1.971939138369651,
+          -1.3750904742327794, 0.003914867391811608],
+    "qd": [-0.7198036742230814, -1.4194120310396472, 3.0280485637700183, -1.2750762143462684,
+           -0.5546744077530525, 0.0003828556274352483],
+    "obs_pos": [-0.1369292719521216, 1.0341400806193404, 0.7264503473315633],
+    "obs_vel": [0.819841320287857, -0.4327344425869783, -0.20716220402272378],
+    "goal": [0.16642023303368522, 0.5089532506777115, 0.313638561116159],
+    "nom": [1.1141911907134545, -0.2172377984688945, 0.2778610631609656, 0.1825067112510937,
+            0.4877870403793443, 0.0],
+}  # fmt: skip
+
+
+@pytest.mark.parametrize(("weight", "holds"), [(None, True), (1e6, False)])
+def test_the_rl_preset_lets_a_far_obstacle_give_way_before_a_joint_limit(weight, holds):
+    # RL_FILTER_CONFIG weighs the joint-limit rows 1e8, above the obstacle's 1e6: in a conflict
+    # the far obstacle's row takes the slack (it costs nothing at 0.83 m), not the limit's; at
+    # 1e6 both give way and the flight drives the shoulder past its limit
+    extra = {} if weight is None else {"slack_weight_joint_limits": weight}
+    env = make_env(EnvConfig(filter_config={**RL_FILTER_CONFIG, **extra}), monitor=False)
+    env.reset(seed=0)
+    base, filt = env.unwrapped, env.get_wrapper_attr("filter")
+    s = _FLIGHT_STATE
+    base.data.qpos[:6], base.data.qvel[:6] = s["q"], s["qd"]
+    base._obs_pos[:], base._obs_vel[:], base._goal[:] = s["obs_pos"], s["obs_vel"], s["goal"]
+    mujoco.mj_forward(base.model, base.data)
+    base._update_state()
+    filt.reset()
+    filt.step(base.robot_state(table_points=True), np.asarray(s["nom"]))
+    slack = filt.last_report.slack
+    assert base._obstacle_distance > 0.8 and slack["obstacle"] > 1.0
+    assert (slack["joint_limits"] < 0.05) == holds
+    env.close()
