@@ -3,7 +3,7 @@
     python -m scripts.bench_compare --ref DIR [--rounds 4] [--reps 3] [--solver NAME]
 
 ``DIR`` is another checkout's root (e.g. ``git archive main | tar -x -C DIR``). Records the
-states of :mod:`filters.recording` once (400 per scenario, this tree's environment), then
+states of :mod:`agents.recording` once (400 per scenario, this tree's environment), then
 replays them through each tree's :class:`filters.SafetyFilter` in its own process, the trees
 alternating ``--rounds`` times (one core, ``--reps`` passes per process): the median step of
 each process, the ratio per round, and the largest difference of the commands.
@@ -24,7 +24,7 @@ import numpy as np
 
 
 def _record(path: str) -> None:
-    from filters.recording import SCENARIOS, record
+    from agents.recording import SCENARIOS, record
 
     recs = [record(name, 400) for name in SCENARIOS]
     with open(path, "wb") as fh:

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from filters.recording import SCENARIOS, Recording, record  # shared with the tests
+from agents.recording import SCENARIOS, Recording, record  # shared with the tests
 
 #: Solvers compared; the own-API backends are those of filters.solvers.
 QPSOLVERS = ("piqp", "daqp", "quadprog", "proxqp", "osqp", "clarabel")

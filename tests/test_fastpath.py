@@ -11,8 +11,8 @@ import warnings
 import numpy as np
 import pytest
 
+from agents.recording import record
 from filters import FilterConfig, SafetyFilter, available_backends, make_backend
-from filters.recording import record
 from filters.solvers.base import ShapedBackend
 
 TOL = 1e-6

@@ -1,8 +1,6 @@
 """Closed-loop recordings of the filter's inputs (states, nominal commands, QPs) in the
-benchmark's scenarios: what ``scripts/benchmark.py`` replays and the tests compare solvers on.
-
-Needs the environment (``envs``) and the paper's experiment definitions (``agents.paper``),
-imported when called: the filter itself does not depend on them.
+benchmark's scenarios: what ``scripts.benchmark`` and ``scripts.bench_compare`` replay and the
+tests compare solvers on (here, not in ``filters``: it needs the environment).
 """
 
 from __future__ import annotations
@@ -11,7 +9,12 @@ import dataclasses
 import warnings
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+
+from agents import paper
+from agents.policies import make_policy
+from filters import FilterConfig, SafetyFilter
 
 __all__ = ["SCENARIOS", "Recording", "record"]
 
@@ -29,12 +32,6 @@ class Recording:
 
 def _scene(name: str):
     """``(env, FilterConfig, policy or None)`` of a benchmark scenario."""
-    import gymnasium as gym
-
-    from agents import paper
-    from agents.policies import make_policy
-    from filters import FilterConfig
-
     if name == "free_motion":
         env = gym.make("CollabUR10e-v0", scenario="default", max_episode_steps=10**9)
         u: Any = env.unwrapped
@@ -58,8 +55,6 @@ def record(name: str, steps: int, total: int = 4500, seed: int = 0) -> Recording
     qpsolvers) and keep ``steps`` of them, evenly spaced: states, nominal commands and QPs (the
     paper runs are 9-10 s, 4500-5000 steps; the operator, the obstacle pass and the tank at its
     floor come at different times)."""
-    from filters import SafetyFilter
-
     env, cfg, policy = _scene(name)
     u: Any = env.unwrapped
     flt = SafetyFilter(cfg.replace(solver="qpsolvers:quadprog"))
