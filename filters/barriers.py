@@ -33,8 +33,7 @@ __all__ = [
 
 @jit(inline="always")
 def obstacle_value(points, i, radii, p_obs, xi_s, D_min):
-    """``(h_i, ||c_i - p_obs||^2)`` of robot point ``i``: ``h_i = xi_s (||c_i - p_obs||^2 -
-    (D_min + r_i)^2)`` [m^2 scaled by xi_s]."""
+    """``(h_i, ||c_i - p_obs||^2)`` of robot point ``i`` (:class:`ObstacleBarrier`)."""
     d0, d1, d2 = points[i, 0] - p_obs[0], points[i, 1] - p_obs[1], points[i, 2] - p_obs[2]
     sq = d0 * d0 + d1 * d1 + d2 * d2
     rr = radii[i] + D_min
@@ -44,11 +43,8 @@ def obstacle_value(points, i, radii, p_obs, xi_s, D_min):
 
 @jit(inline="always")
 def obstacle_rows(points, pj, radii, p_obs, v_obs, xi_s, D_min, alpha, G, b, row, hv):
-    """The obstacle rows, one per robot point ``c_i`` (k, 3) with Jacobian ``pj[i]`` (3, n)::
-
-        dh_i/dq = 2 xi_s (c_i - p_obs)^T J_i,       dh_i/dt = -2 xi_s (c_i - p_obs)^T v_obs
-
-    Returns ``(min h_i, min ||c_i - p_obs|| - r_i)`` (a NaN propagates)."""
+    """:class:`ObstacleBarrier`'s rows, one per robot point ``c_i`` (k, 3) with Jacobian
+    ``pj[i]`` (3, n). Returns ``(min h_i, min ||c_i - p_obs|| - r_i)`` (a NaN propagates)."""
     n = pj.shape[2]
     c = -2.0 * xi_s
     h_min = dist = math.inf
@@ -80,14 +76,13 @@ def obstacle_minima(points, radii, p_obs, xi_s, D_min):
 
 @jit(inline="always")
 def joint_limit_value(q, i, q_min, q_max, scale):
-    """``h_i = xi_l (q+_i - q_i)(q_i - q-_i) / (q+_i - q-_i)``, ``scale = xi_l / (q+ - q-)``."""
+    """``h_i`` of :class:`JointLimitBarrier`, ``scale = xi_l / (q+ - q-)``."""
     return (q_max[i] - q[i]) * scale[i] * (q[i] - q_min[i])
 
 
 @jit(inline="always")
 def joint_limit_rows(q, q_min, q_max, scale, alpha, G, b, row, hv):
-    """One row per joint, ``dh_i/dq_i = xi_l (q+_i + q-_i - 2 q_i) / (q+_i - q-_i)`` (dh/dq
-    diagonal, dh/dt = 0). Returns ``min h_i``."""
+    """:class:`JointLimitBarrier`'s rows, one per joint. Returns ``min h_i``."""
     n = q.shape[0]
     h_min = math.inf
     for i in range(n):
@@ -112,14 +107,14 @@ def joint_limit_minimum(q, q_min, q_max, scale):
 
 @jit(inline="always")
 def goal_value(p, goal_pos, xi_p):
-    """``(h, e)`` with ``h = -xi_p ||e||^2``, ``e = p - p_goal`` (3 scalars)."""
+    """``(h, e)`` of :class:`GoalBarrier`, ``e = p - p_goal`` (3 scalars)."""
     e0, e1, e2 = p[0] - goal_pos[0], p[1] - goal_pos[1], p[2] - goal_pos[2]
     return -xi_p * (e0 * e0 + e1 * e1 + e2 * e2), e0, e1, e2
 
 
 @jit(inline="always")
 def goal_rows(p, goal_pos, J, xi_p, alpha, G, b, row, hv):
-    """The goal row, ``dh/dq = -2 xi_p (p - p_goal)^T J[:3]`` (dh/dt = 0). Returns ``h``."""
+    """:class:`GoalBarrier`'s row. Returns ``h``."""
     h, e0, e1, e2 = goal_value(p, goal_pos, xi_p)
     c = 2.0 * xi_p
     for j in range(J.shape[1]):
@@ -131,8 +126,7 @@ def goal_rows(p, goal_pos, J, xi_p, alpha, G, b, row, hv):
 
 @jit(inline="always")
 def table_rows(tp, tj, height, margin, alpha, G, b, row, hv):
-    """One row per link: ``h_i = z_i - (z_table + margin)`` [m], ``dh_i/dq = J_z,i`` (the z row
-    of ``tj[i]``), dh/dt = 0. Returns ``min h_i``."""
+    """:class:`TableBarrier`'s rows, one per link. Returns ``min h_i``."""
     off = height + margin
     h_min = math.inf
     for i in range(tp.shape[0]):
@@ -205,6 +199,26 @@ def segment_params(a0x, a0y, a0z, a1x, a1y, a1z, b0x, b0y, b0z, b1x, b1y, b1z):
 
 
 @jit(inline="always")
+def _along(seg, k, u, a):
+    """Coordinate ``a`` of the point ``u`` of the way along segment ``seg[k]`` (2, 3)."""
+    return seg[k, 0, a] + u * (seg[k, 1, a] - seg[k, 0, a])
+
+
+@jit(inline="always")
+def _mid(seg, k, a):
+    return 0.5 * (seg[k, 0, a] + seg[k, 1, a])
+
+
+@jit(inline="always")
+def _half_length(seg, k):
+    sq = 0.0
+    for a in range(3):
+        u = seg[k, 1, a] - seg[k, 0, a]
+        sq += u * u
+    return 0.5 * math.sqrt(sq)
+
+
+@jit(inline="always")
 def capsule_pair(rc, rr, i, hc, hvel, hr, j):
     """Robot capsule ``i`` (segment ``rc[i]`` (2, 3), radius ``rr[i]``) and human capsule ``j``
     (``hc[j]``, its end points' velocities ``hvel[j]``, radius ``hr[j]``)::
@@ -221,21 +235,9 @@ def capsule_pair(rc, rr, i, hc, hvel, hr, j):
         rc[i, 0, 0], rc[i, 0, 1], rc[i, 0, 2], rc[i, 1, 0], rc[i, 1, 1], rc[i, 1, 2],
         hc[j, 0, 0], hc[j, 0, 1], hc[j, 0, 2], hc[j, 1, 0], hc[j, 1, 1], hc[j, 1, 2],
     )  # fmt: skip
-    ux = (
-        hc[j, 0, 0]
-        + t * (hc[j, 1, 0] - hc[j, 0, 0])
-        - (rc[i, 0, 0] + s * (rc[i, 1, 0] - rc[i, 0, 0]))
-    )
-    uy = (
-        hc[j, 0, 1]
-        + t * (hc[j, 1, 1] - hc[j, 0, 1])
-        - (rc[i, 0, 1] + s * (rc[i, 1, 1] - rc[i, 0, 1]))
-    )
-    uz = (
-        hc[j, 0, 2]
-        + t * (hc[j, 1, 2] - hc[j, 0, 2])
-        - (rc[i, 0, 2] + s * (rc[i, 1, 2] - rc[i, 0, 2]))
-    )
+    ux = _along(hc, j, t, 0) - _along(rc, i, s, 0)
+    uy = _along(hc, j, t, 1) - _along(rc, i, s, 1)
+    uz = _along(hc, j, t, 2) - _along(rc, i, s, 2)
     L = math.sqrt(ux * ux + uy * uy + uz * uz)
     inv = 1.0 / L if L > 0.0 else 0.0
     nx, ny, nz = ux * inv, uy * inv, uz * inv
@@ -332,22 +334,12 @@ def human_rows(rc, rj, rr, hc, hvel, hr, hg, v_max, prm, G, b, rows, cap, hv):
         i_end = c if not hg[j] else (0 if n_guided < 0 else c - n_guided)
         S_j = _capsule_speed(hvel, j) * T_h + CZ if ssm else -math.inf
         thr = (S_j if S_j > D_h else D_h) + cutoff
-        bx = 0.5 * (hc[j, 0, 0] + hc[j, 1, 0])
-        by = 0.5 * (hc[j, 0, 1] + hc[j, 1, 1])
-        bz = 0.5 * (hc[j, 0, 2] + hc[j, 1, 2])
-        ex, ey, ez = hc[j, 1, 0] - bx, hc[j, 1, 1] - by, hc[j, 1, 2] - bz
-        reach_j = math.sqrt(ex * ex + ey * ey + ez * ez) + hr[j] + thr
+        bx, by, bz = _mid(hc, j, 0), _mid(hc, j, 1), _mid(hc, j, 2)
+        reach_j = _half_length(hc, j) + hr[j] + thr
         for i in range(i_end):
             # a bound first: the segments' midpoints less their half lengths and radii
-            ax = 0.5 * (rc[i, 0, 0] + rc[i, 1, 0]) - bx
-            ay = 0.5 * (rc[i, 0, 1] + rc[i, 1, 1]) - by
-            az = 0.5 * (rc[i, 0, 2] + rc[i, 1, 2]) - bz
-            fx, fy, fz = (
-                rc[i, 1, 0] - rc[i, 0, 0],
-                rc[i, 1, 1] - rc[i, 0, 1],
-                rc[i, 1, 2] - rc[i, 0, 2],
-            )
-            reach = reach_j + 0.5 * math.sqrt(fx * fx + fy * fy + fz * fz) + rr[i]
+            ax, ay, az = _mid(rc, i, 0) - bx, _mid(rc, i, 1) - by, _mid(rc, i, 2) - bz
+            reach = reach_j + _half_length(rc, i) + rr[i]
             if ax * ax + ay * ay + az * az >= reach * reach:
                 continue
             d, s, nx, ny, nz, dddt = capsule_pair(rc, rr, i, hc, hvel, hr, j)
