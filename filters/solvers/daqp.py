@@ -27,7 +27,8 @@ class DaqpBackend(ShapedBackend):
     filter's build step when the filter solves with DAQP, then :meth:`solve_prepared`).
     ``Model.update`` takes the new data and refreshes DAQP's internal LDP form (one Cholesky of
     P); P and blower are passed only when they changed (a diagonal P equal bit for bit to the
-    last one passed has that factor already: ~0.8 us a step less, the same answer).
+    last one passed has that factor already: ~0.8 us a step less, the same answer bit for bit,
+    tested).
     ``warm_start=True`` starts each solve from the previous step's active set; off (the
     default), from the empty set, at ~2 us more on this project's QPs (BENCHMARKS.md).
 
@@ -69,9 +70,7 @@ class DaqpBackend(ShapedBackend):
         G, bu, bl, P_last = (self._dflat[offsets[k] : offsets[k] + sizes[k]] for k in sizes)
         self._G, self._bupper, self._blower, self._P_last = G.reshape(m, n), bu, bl, P_last
         self._blower[n:] = -DAQP_INF
-        # the P last passed to DAQP, flat, and 1.0 if it is diagonal (NaN: none yet): a diagonal
-        # P equal bit for bit to it is not passed again (no new factorisation)
-        self._P_last[:] = np.nan
+        self._P_last[:] = np.nan  # the P last passed, flat, then 1.0 if diagonal (NaN: none yet)
         # per row, for _daqp_inputs: 0 as is, 1 scaled, 2 scaled if badly scaled
         self._row_mode = np.zeros(m, dtype=np.int64)
         if self.scale_rows == "hard":
@@ -101,31 +100,20 @@ class DaqpBackend(ShapedBackend):
         bu, model = self._bupper, self._model
         if flags & _SCALED:
             G = self._G
-        new_h = flags & _NEW_H
-        # Model.update refreshes only what it is given: a diagonal P equal bit for bit to the
-        # last one passed leaves DAQP's factor as it is (the one it would compute again), and
-        # so does an unchanged blower (tests/test_solvers.py: the same x bit for bit)
-        if not self._ready:
+        if self._ready:  # None: unchanged; DAQP copies sense (never writes into it: tested)
+            flag = model.update(
+                H=P if flags & _NEW_H else None,
+                f=q,
+                A=G,
+                bupper=bu,
+                blower=self._blower if flags & _NEW_BL else None,
+                sense=None if self.warm_start else self._sense0,
+            )
+        else:
             self._sense[:] = self._sense0
             flag, _ = model.setup(P, q, G, bu, self._blower, self._sense)
             model.settings = self.options
             self._ready = flag >= 0
-        elif flags & _NEW_BL:  # new bounds (and perhaps P): rare
-            kw = {"f": q, "A": G, "bupper": bu, "blower": self._blower}
-            if new_h:
-                kw["H"] = P
-            if not self.warm_start:
-                kw["sense"] = self._sense0
-            flag = model.update(**kw)
-        elif self.warm_start:
-            if new_h:
-                flag = model.update(H=P, f=q, A=G, bupper=bu)
-            else:
-                flag = model.update(f=q, A=G, bupper=bu)
-        elif new_h:  # DAQP copies sense (never writes into it: tested)
-            flag = model.update(H=P, f=q, A=G, bupper=bu, sense=self._sense0)
-        else:
-            flag = model.update(f=q, A=G, bupper=bu, sense=self._sense0)
         if flag < 0:
             self._ready = False  # set up from scratch next time
             return self._failed(f"daqp:setup {flag}")
@@ -139,5 +127,4 @@ class DaqpBackend(ShapedBackend):
         return x, SOLVED
 
 
-#: this module's backend names (registered on the first lookup, :mod:`filters.solvers`)
 BACKENDS = {"daqp": DaqpBackend}

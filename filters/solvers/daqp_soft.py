@@ -37,7 +37,6 @@ class DaqpSoftBackend(ShapedBackend):
             raise ValueError(f"daqp-soft needs a variable besides the {k} slacks (n={n})")
         self.nz = nz = n - k
         self.slack_rows = slack_rows
-        self.slack_cols = np.arange(nz, n)
         self._model = daqp.Model()
         self._bupper = np.empty(nz + m)
         self._blower = np.empty(nz + m)
@@ -55,7 +54,7 @@ class DaqpSoftBackend(ShapedBackend):
         self._ready = False
 
     def _solve(self, P, q, G, h, lb, ub):
-        nz, rows, cols = self.nz, self.slack_rows, self.slack_cols
+        nz, rows = self.nz, self.slack_rows
         H, A, f, bu, bl = self._H, self._A, self._f, self._bupper, self._blower
         H[:] = P[:nz, :nz]
         f[:] = q[:nz]
@@ -67,15 +66,12 @@ class DaqpSoftBackend(ShapedBackend):
         np.divide(A, s[:, None], out=self._As)
         np.divide(h, s, out=bu[nz:])
         np.minimum(bu[nz:], DAQP_INF, out=bu[nz:])
-        # rho_j = 1 / (P_jj s_j^2): DAQP's s'^2 / (2 rho) with s' = delta / s_j is l_j delta^2
         ss = s[rows]
-        self._rho[self._soft_idx] = 1.0 / (np.diagonal(P)[cols] * ss * ss)
+        self._rho[self._soft_idx] = 1.0 / (np.diagonal(P)[nz:] * ss * ss)
         model = self._model
-        if self._ready and self.warm_start:
-            flag = model.update(H=H, f=f, A=self._As, bupper=bu, blower=bl)
-        elif self._ready:
-            self._sense[:] = self._sense0
-            flag = model.update(H=H, f=f, A=self._As, bupper=bu, blower=bl, sense=self._sense)
+        if self._ready:  # None: unchanged; DAQP copies sense (as in DaqpBackend)
+            sense = None if self.warm_start else self._sense0
+            flag = model.update(H=H, f=f, A=self._As, bupper=bu, blower=bl, sense=sense)
         else:
             self._sense[:] = self._sense0
             flag, _ = model.setup(H, f, self._As, bu, bl, self._sense)
@@ -92,11 +88,10 @@ class DaqpSoftBackend(ShapedBackend):
             return self._failed(f"daqp:{exitflag}")
         x = self.x
         x[:nz] = z
-        # delta_j = max(lb_j, a_j z - b_j) (lb_j is 0 or -inf; the row's own -1 coefficient)
+        # delta_j = max(0, a_j z - b_j), the optimum whether lb_j is 0 or -inf
         np.maximum(A[rows] @ z - h[rows], 0.0, out=x[nz:])
         self.last_status = SOLVED
         return x, SOLVED
 
 
-#: this module's backend names (registered on the first lookup, :mod:`filters.solvers`)
 BACKENDS = {"daqp-soft": DaqpSoftBackend}
