@@ -1,11 +1,9 @@
 """The backend protocol, and the base class of the backends that keep a solver's setup.
 
-A backend solves ``min 1/2 x^T P x + q^T x  s.t.  G x <= h,  lb <= x <= ub`` given as a
-``qpsolvers.Problem`` (dense float64 arrays, no equality rows; the filter's problem is the
-assembler's live object, rewritten in place each step): ``solve(problem)`` returns
-``(x, "solved")``, or ``(None, status)`` when it has no answer. ``x`` may be the backend's own
-buffer, valid until the next call. :func:`filters.qp.check_solution` then checks any answer,
-whatever the backend said.
+A backend solves ``min 1/2 x^T P x + q^T x  s.t.  G x <= h,  lb <= x <= ub``, a
+``qpsolvers.Problem`` of dense float64 arrays without equality rows (the filter's is the
+assembler's live object, rewritten in place each step). :func:`filters.qp.check_solution` then
+checks any answer, whatever the backend said.
 """
 
 from __future__ import annotations
@@ -18,15 +16,16 @@ import qpsolvers
 
 from .options import check_options
 
-__all__ = ["SOLVED", "QPBackend", "ShapedBackend", "slack_structure"]
+__all__ = ["SOLVED", "QPBackend", "ShapedBackend", "configured", "slack_structure"]
 
 SOLVED = "solved"
 
 
 @runtime_checkable
 class QPBackend(Protocol):
-    """What the filter calls (any object with this method will do; the filter also takes the
-    status ``"found"`` for ``"solved"``)."""
+    """What the filter calls (any object with this method will do): ``(x, "solved")``, or
+    ``(None, status)`` when there is no answer; ``x`` may be the backend's own buffer, valid until
+    the next call. The filter also takes the status ``"found"`` for ``"solved"``."""
 
     def solve(self, problem: qpsolvers.Problem) -> tuple[np.ndarray | None, str]: ...
 
@@ -55,6 +54,13 @@ def slack_structure(problem: qpsolvers.Problem) -> np.ndarray:
     if k and not np.array_equal(cols, np.arange(G.shape[1] - k, G.shape[1])):
         raise ValueError(f"slack columns must be the last ones of x, found {cols}")
     return np.argmin(G[:, cols], axis=0) if k else np.zeros(0, dtype=np.intp)
+
+
+def configured(solver: Any, options: Mapping[str, Any]) -> Any:
+    """``solver`` with each of ``options`` set on its ``settings`` object."""
+    for key, value in options.items():
+        setattr(solver.settings, key, value)
+    return solver
 
 
 class ShapedBackend:
@@ -94,12 +100,9 @@ class ShapedBackend:
             self.shape = G.shape
 
     def solve(self, problem: qpsolvers.Problem) -> tuple[np.ndarray | None, str]:
-        """``(x, "solved")``, or ``(None, "not_found")`` (the solver's status in
-        ``last_status``)."""
         if problem.G is None or problem.G.shape != self.shape:
             self.prepare(problem)
-        P, q, G, h, lb, ub = problem.P, problem.q, problem.G, problem.h, problem.lb, problem.ub
-        return self._solve(P, q, G, h, lb, ub)
+        return self._solve(problem.P, problem.q, problem.G, problem.h, problem.lb, problem.ub)
 
     def _failed(self, status: str) -> tuple[None, str]:
         self.last_status = status

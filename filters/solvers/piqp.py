@@ -9,7 +9,7 @@ import numpy as np
 
 from .. import _kernels
 from .._jit import f64
-from .base import SOLVED, ShapedBackend
+from .base import SOLVED, ShapedBackend, configured
 
 __all__ = ["PiqpBackend"]
 
@@ -19,16 +19,12 @@ class PiqpBackend(ShapedBackend):
     step's data only, at the same cost on this project's QPs, BENCHMARKS.md), or ``update``
     (``warm_start=True``).
 
-    Each step PIQP gets the QP without the rows the bounds imply (``_kernels._piqp_reduce``):
-    a row with ``max over the box of G_i x <= h_i`` cannot bind, and its slack column (a pure
-    slack, checked each step) is 0 at the optimum, so both go, the solution unchanged (the slack
-    is rebuilt as ``max(0, G_i x - h_i)``). The filter's joint-limit rows are implied almost
-    always, often some obstacle rows and the passivity row: 103 -> 60 us per solve on the
-    benchmark's recorded QPs (``python -m scripts.benchmark``). The kept rows have bounded
-    right-hand sides (PIQP stops at its iteration limit on a row with a huge ``h_i``: measured on
-    the filter's passivity row written ``rhs / ||a||`` with ``||a|| ~ 1e-11``, ``h ~ 5e10``).
-    PIQP reads ``P``'s upper triangle and wants column-major matrices: the reduced ``P`` and
-    ``G`` are written column-major.
+    Each step PIQP gets the QP without the rows the bounds imply, the same solution
+    (``filters._kernels._piqp_reduce``, then ``_piqp_expand``): most often the filter's
+    joint-limit rows, some obstacle rows and the passivity row, 103 -> 60 us per solve on the
+    benchmark's recorded QPs. The kept rows have bounded right-hand sides (PIQP stops at its
+    iteration limit on a huge ``h_i``: see :func:`~.proxqp.cap_redundant_rows`). PIQP reads
+    ``P``'s upper triangle and wants column-major matrices: the reduced ``P`` and ``G`` are.
     """
 
     name = "piqp"
@@ -38,13 +34,7 @@ class PiqpBackend(ShapedBackend):
 
         super().__init__(options, warm_start)
         self._piqp = piqp
-        self._solver = self._new_solver()
-
-    def _new_solver(self):
-        solver = self._piqp.DenseSolver()
-        for key, value in self.options.items():
-            setattr(solver.settings, key, value)
-        return solver
+        self._solver = configured(piqp.DenseSolver(), self.options)
 
     def _setup(self, n: int, m: int, slack_rows: np.ndarray) -> None:
         self._slack_col = np.full(m, -1, dtype=np.int64)  # the slack column of each row
@@ -78,7 +68,8 @@ class PiqpBackend(ShapedBackend):
         result = solver.result
         self.iterations = result.info.iter
         if status != self._piqp.PIQP_SOLVED:
-            self._solver = self._new_solver()  # a failed solve may leave a bad state
+            # a failed solve may leave a bad state
+            self._solver = configured(self._piqp.DenseSolver(), self.options)
             self._dims = None
             return self._failed(f"piqp:{status.name}")
         xr = np.array(result.x, dtype=float)  # result.x: read-only
@@ -87,5 +78,4 @@ class PiqpBackend(ShapedBackend):
         return self.x, SOLVED
 
 
-#: this module's backend names (registered on the first lookup, :mod:`filters.solvers`)
 BACKENDS = {"piqp": PiqpBackend}

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from .base import SOLVED, ShapedBackend
+from .base import SOLVED, ShapedBackend, configured
 
 __all__ = ["ProxqpBackend", "cap_redundant_rows"]
 
@@ -47,12 +47,9 @@ class ProxqpBackend(ShapedBackend):
         self._proxqp = proxqp
 
     def _new_qp(self):
-        proxqp = self._proxqp
-        qp = proxqp.dense.QP(*self._dims, True)
-        for key, value in self.options.items():
-            setattr(qp.settings, key, value)
+        qp = configured(self._proxqp.dense.QP(*self._dims, True), self.options)
         if self.warm_start:
-            qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            qp.settings.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         return qp
 
     def _setup(self, n: int, m: int, slack_rows: np.ndarray) -> None:
@@ -88,5 +85,4 @@ class ProxqpBackend(ShapedBackend):
         return self.x, SOLVED
 
 
-#: this module's backend names (registered on the first lookup, :mod:`filters.solvers`)
 BACKENDS = {"proxqp": ProxqpBackend}
