@@ -1,15 +1,13 @@
 """The one table of default solver options, and the option names each solver library has.
 
-Every path takes its defaults from :data:`DEFAULT_OPTIONS`: a solver's own-API backend
-(``"daqp"``, ``"piqp"``, ...) and the same solver through qpsolvers (``"qpsolvers:daqp"``, or a
-plain qpsolvers name such as ``"osqp"``) get the same options. Names are checked against the
-installed library (:func:`known_options`): solvers, PIQP through qpsolvers among them, silently
-ignore names they do not have.
+Names are checked against the installed library (:func:`known_options`): solvers, PIQP through
+qpsolvers among them, silently ignore names they do not have.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import importlib
+from collections.abc import Callable, Mapping
 from typing import Any
 
 __all__ = ["DEFAULT_OPTIONS", "check_options", "known_options", "library", "unknown_options"]
@@ -31,11 +29,9 @@ DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
         "max_iter": 1000,
     },
     # OSQP (first order) stops short of 1e-6 on these QPs at its defaults (slack weights 1e6
-    # make P ill-conditioned). Until issue 12 the filter's plain "osqp" used eps_rel 1e-9 and
-    # max_iter 10_000 while "qpsolvers:osqp" used these: these are kept, as the ones the
-    # solver comparison measured (BENCHMARKS.md): a relative tolerance of 0 makes the absolute
-    # one the test, and polishing with refinement reaches it within 100_000 iterations on
-    # more of the recorded QPs (8 failures of 6000; it stays no default).
+    # make P ill-conditioned): a relative tolerance of 0 makes the absolute one the test;
+    # polishing with refinement reaches it within 100_000 iterations on more of the recorded
+    # QPs (8 failures of 6000; it stays no default)
     "osqp": {
         "eps_abs": 1e-9,
         "eps_rel": 0.0,
@@ -57,36 +53,27 @@ def library(name: str) -> str:
     return "daqp" if name == "daqp-soft" else name
 
 
-def _public_attributes(obj: Any) -> set[str]:
-    return {a for a in dir(obj) if not a.startswith("_") and not callable(getattr(obj, a))}
+#: how to make each library's settings object, whose public non-callable attributes are its
+#: option names (read from the installed library, not from a list written here)
+_SETTINGS: dict[str, Callable[[], Any]] = {
+    "piqp": lambda: importlib.import_module("piqp").DenseSolver().settings,
+    "proxqp": lambda: importlib.import_module("proxsuite").proxqp.dense.QP(1, 0, 0).settings,
+    "osqp": lambda: importlib.import_module("osqp").ext_builtin.OSQPSettings(),
+    "clarabel": lambda: importlib.import_module("clarabel").DefaultSettings(),
+}
 
 
 def known_options(solver: str) -> set[str]:
-    """Option names the installed ``solver`` library really has (read from its settings object,
-    not from a list written here); ``ValueError`` for a solver without such a list here."""
-    if solver == "daqp":
-        import daqp
-
-        return set(daqp.Model().settings.keys())
-    if solver == "piqp":
-        import piqp
-
-        return _public_attributes(piqp.DenseSolver().settings)
-    if solver == "proxqp":
-        from proxsuite import proxqp
-
-        return _public_attributes(proxqp.dense.QP(1, 0, 0).settings)
-    if solver == "osqp":
-        import osqp
-
-        return _public_attributes(osqp.ext_builtin.OSQPSettings())
-    if solver == "clarabel":
-        import clarabel
-
-        return _public_attributes(clarabel.DefaultSettings())
+    """Option names the installed ``solver`` library really has; ``ValueError`` for a solver
+    without such a list here."""
     if solver == "quadprog":
         return set()
-    raise ValueError(f"no option list for solver {solver!r}")
+    if solver == "daqp":
+        return set(importlib.import_module("daqp").Model().settings.keys())
+    if solver not in _SETTINGS:
+        raise ValueError(f"no option list for solver {solver!r}")
+    obj = _SETTINGS[solver]()
+    return {a for a in dir(obj) if not a.startswith("_") and not callable(getattr(obj, a))}
 
 
 def unknown_options(name: str, options: Mapping[str, Any]) -> list[str]:
