@@ -1,12 +1,10 @@
 """The filter's QP solvers, laid out like qpsolvers' ``solvers/`` package.
 
-One protocol, :class:`~.base.QPBackend`: ``solve(problem) -> (x | None, status)`` on a
-``qpsolvers.Problem`` (``min 1/2 x'Px + q'x  s.t.  Gx <= h, lb <= x <= ub``), ``x`` None when
-there is no answer. One module per solver, each defining one class and the names it is
-registered under (its ``BACKENDS`` dict). One table of default options,
-:data:`~.options.DEFAULT_OPTIONS`, keyed by the solver library: every path to a library (its own
-API, ``"qpsolvers:<solver>"``, its plain qpsolvers name) starts from the same entry, and the
-names in it and in a user's ``options`` are checked against the installed library.
+One protocol, :class:`~.base.QPBackend` (``solve(problem) -> (x | None, status)``); one module
+per solver, each defining one class and the names it is registered under (its ``BACKENDS``);
+one table of default options, :data:`~.options.DEFAULT_OPTIONS`, keyed by the solver library,
+so every path to a library (its own API, ``"qpsolvers:<solver>"``, its plain qpsolvers name)
+gets the same options, their names checked against the installed library.
 
 | name | module, class | what it calls | setup reused |
 |---|---|---|---|
@@ -16,31 +14,20 @@ names in it and in a user's ``options`` are checked against the installed librar
 | ``"proxqp"`` | :mod:`.proxqp`, ``ProxqpBackend`` | ``proxsuite.proxqp.dense.QP`` | model object |
 | ``"qpsolvers:<s>"`` | :mod:`.qpsolvers_`, ``QpsolversBackend`` | any installed solver | no |
 
-A plain qpsolvers name without an own-API module here (``"osqp"``, ``"clarabel"``,
-``"quadprog"``) is its ``"qpsolvers:<solver>"`` backend. The own-API backends derive from
-:class:`~.base.ShapedBackend` (set up for one shape of ``G``, made again when it changes); the
-filter's compiled step writes DAQP's inputs itself and calls ``DaqpBackend.solve_prepared``
-(:mod:`filters.core`).
+A plain qpsolvers name without a module here (``"osqp"``, ``"clarabel"``, ``"quadprog"``) is
+its ``"qpsolvers:<solver>"`` backend.
 
 Registration: importing this package (or ``filters``) registers nothing. The first lookup
-(:func:`make_backend`, :func:`available_backends`) imports the modules of :data:`MODULES` and
-registers each module's ``BACKENDS``; :func:`register` adds any other factory (a user's solver, a
-test's fake), and :data:`SOLVER_BACKENDS` is the registry itself. The solver modules import
-only :mod:`.base`, :mod:`.options` and the compiled kernels, never the registry nor
-:mod:`filters.qp`: there is no import cycle (``tests/test_solvers.py`` imports each one first in
-a fresh interpreter).
+(:func:`make_backend`, :func:`available_backends`) registers the ``BACKENDS`` of each module of
+:data:`MODULES`; :func:`register` adds any other factory (a user's solver, a test's fake). The
+solver modules import only :mod:`.base`, :mod:`.options` and the compiled kernels: no import
+cycle (``tests/test_solvers.py`` imports each one first in a fresh interpreter).
 
-Adding a solver (as in qpsolvers):
-
-1. a module ``filters/solvers/<solver>.py`` with one class: for a solver whose setup can be
-   reused, a :class:`~.base.ShapedBackend` with ``name``, ``_setup(n, m, slack_rows)`` and
-   ``_solve(P, q, G, h, lb, ub) -> (x, SOLVED)`` or ``self._failed(<its status>)``; otherwise any
-   class with ``solve(problem)``, taking ``options`` as its first argument;
-2. at its end ``BACKENDS = {"<name>": TheClass}``, and the module's name in :data:`MODULES`;
-3. its library's defaults in :data:`~.options.DEFAULT_OPTIONS` and the way to read its option
-   names in :func:`~.options.known_options`;
-4. tests in ``tests/test_solvers.py``: it joins the parametrised ones (protocol, options, bad
-   names) by its name; add it to their reference comparisons.
+Adding a solver (as in qpsolvers): a module ``filters/solvers/<solver>.py`` with one class (a
+:class:`~.base.ShapedBackend` if its setup can be reused, else any class with ``solve(problem)``
+taking ``options`` first), ending with ``BACKENDS = {"<name>": TheClass}``; its name in
+:data:`MODULES`; its defaults in :data:`~.options.DEFAULT_OPTIONS` and its option names in
+:func:`~.options.known_options`; its name in the parametrised tests of ``tests/test_solvers.py``.
 """
 
 from __future__ import annotations
@@ -54,20 +41,13 @@ import qpsolvers
 from .base import SOLVED, QPBackend, slack_structure
 from .options import DEFAULT_OPTIONS, check_options, known_options, unknown_options
 
+# fmt: off
 __all__ = [
-    "DEFAULT_OPTIONS",
-    "MODULES",
-    "SOLVED",
-    "SOLVER_BACKENDS",
-    "QPBackend",
-    "available_backends",
-    "check_options",
-    "known_options",
-    "make_backend",
-    "register",
-    "slack_structure",
+    "DEFAULT_OPTIONS", "MODULES", "SOLVED", "SOLVER_BACKENDS", "QPBackend", "available_backends",
+    "check_options", "known_options", "make_backend", "register", "slack_structure",
     "unknown_options",
 ]
+# fmt: on
 
 #: name -> factory ``(options, **kwargs) -> backend``: the built-in modules' (after the first
 #: lookup) and any registered with :func:`register` (the injection point for tests).

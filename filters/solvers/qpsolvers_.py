@@ -40,7 +40,6 @@ class QpsolversBackend:
         return np.asarray(x, dtype=float), SOLVED
 
 
-#: this module's backend names (registered on the first lookup, :mod:`filters.solvers`)
 BACKENDS = {
     f"qpsolvers:{s}": functools.partial(QpsolversBackend, s) for s in qpsolvers.available_solvers
 }
