@@ -7,9 +7,9 @@ Decision variable ``x = [q_dot (n); delta (n_s)]`` (one slack per soft CBF row).
 
 so ``1/2 x^T P x + q^T x + W ||q_dot_ref||^2 = ||q_dot - q_dot_ref||^2_W + sum_m l_m delta_m^2``.
 Rows, in this order (:class:`QPLayout` keeps the slices): the obstacle rows (one per robot
-point), the joint-limit rows, the goal row (if enabled), the passivity row (if the tank is used,
-never a slack). Soft rows carry ``-1`` in their slack column, written once. Bounds: the joint speed
-limits (and acceleration limits) on ``q_dot``, ``0 <= delta``.
+point), the joint-limit rows, the table rows (if any), the goal row (if enabled), the passivity
+row (if the tank is used, never a slack). Soft rows carry ``-1`` in their slack column, written
+once. Bounds: the joint speed limits (and acceleration limits) on ``q_dot``, ``0 <= delta``.
 
 Building and solving are separate (mink's ``build_ik`` / ``solve_ik``): :class:`QPAssembler`
 fills one ``qpsolvers.Problem`` whose arrays are allocated once per layout; a backend of
@@ -62,36 +62,29 @@ class QPLayout:
             + ([("table", table)] if table else [])
             + ([("goal", 1)] if goal else [])
         )
-        row = 0
-        col = n
-        fams = []
-        slices = {}
+        fams: list[tuple[str, slice, slice | None]] = []
+        row, col = 0, n
         for name, m in sizes:
-            rows = slice(row, row + m)
             cols = None if hard.get(name, False) else slice(col, col + m)
-            if cols is not None:
-                col += m
-            fams.append((name, rows, cols))
-            slices[name] = rows
-            row += m
-        pas = None
-        if passivity:
-            pas = row
-            row += 1
+            fams.append((name, slice(row, row + m), cols))
+            row, col = row + m, col if cols is None else col + m
+        slices = {name: rows for name, rows, _ in fams}
         return QPLayout(
             n=n,
             n_slack=col - n,
-            n_rows=row,
+            n_rows=row + 1 if passivity else row,
             obstacle=slices["obstacle"],
             joint_limits=slices["joint_limits"],
             goal=slices.get("goal"),
-            passivity=pas,
+            passivity=row if passivity else None,
             families=tuple(fams),
         )
 
 
 #: QPAssembler's arrays in its flat buffer, in this order
 FLAT_FIELDS = ("P", "q", "_A", "_b", "_r", "lb", "ub", "slack_weights")
+#: the arrays a pickle keeps (the rest is made again from the layout)
+_PICKLED = ("P", "q", "_A", "_b", "lb", "ub")
 
 
 class QPAssembler:
@@ -106,93 +99,68 @@ class QPAssembler:
     def __init__(self, layout: QPLayout, slack_weights: Mapping[str, float]):
         self.layout = L = layout
         self._slack_weight_map = dict(slack_weights)
-        nx = L.nx
-        m = L.n_rows
+        n, nx, m = L.n, L.nx, L.n_rows
         # every array a contiguous view into one buffer, each starting on a 64-byte boundary
         # (the compiled fast path takes the buffer and FLAT_FIELDS' offsets as one argument)
-        sizes = {
-            "P": nx * nx,
-            "q": nx,
-            "_A": (m + 2 * nx) * nx,
-            "_b": m + 2 * nx,
-            "_r": m + 2 * nx,
-            "lb": nx,
-            "ub": nx,
-            "slack_weights": L.n_slack,
+        shapes = {
+            "P": (nx, nx),
+            "q": (nx,),
+            "_A": (m + 2 * nx, nx),
+            "_b": (m + 2 * nx,),
+            "_r": (m + 2 * nx,),
+            "lb": (nx,),
+            "ub": (nx,),
+            "slack_weights": (L.n_slack,),
         }
         offsets, end = {}, 0
         for name in FLAT_FIELDS:
             offsets[name] = end
-            end += -(-sizes[name] // 8) * 8
+            end += -(-math.prod(shapes[name]) // 8) * 8
         self._flat = np.zeros(end)
         #: offset of each array of FLAT_FIELDS in ``_flat`` (float64 entries)
         self.flat_offsets = offsets
-
-        def view(name, shape):
-            o = offsets[name]
-            return self._flat[o : o + sizes[name]].reshape(shape)
-
-        self.P = view("P", (nx, nx))
-        self.q = view("q", (nx,))
-        # G and h are the top of a stacked system [G; -I; I] x <= [h; -lb; ub]: the solution
-        # check is then one matrix-vector product (:meth:`check`). G, h stay contiguous arrays.
-        self._A = view("_A", (m + 2 * nx, nx))
-        self._b = view("_b", (m + 2 * nx,))
+        view = {
+            k: self._flat[o : o + math.prod(shapes[k])].reshape(shapes[k])
+            for k, o in offsets.items()
+        }
+        self.P, self.q, self._A, self._b = view["P"], view["q"], view["_A"], view["_b"]
+        self.lb, self.ub, self.slack_weights = view["lb"], view["ub"], view["slack_weights"]
+        # G and h are the top of a stacked system A x <= b, [G; -I; I] x <= [h; -lb; ub]: the
+        # solution check is then one matrix-vector product. G, h stay contiguous arrays.
+        self.A, self.G, self.h = self._A, self._A[:m], self._b[:m]
         self._A[m : m + nx] = -np.eye(nx)
         self._A[m + nx :] = np.eye(nx)
-        self._r = view("_r", (m + 2 * nx,))
-        self.G = self._A[:m]
-        self.h = self._b[:m]
-        self.lb = view("lb", (nx,))
-        self.ub = view("ub", (nx,))
         self.ub[:] = np.inf
         self._b[m + nx :] = np.inf
-        self._diag_q = np.arange(L.n)
-        self.slack_weights = view("slack_weights", (L.n_slack,))
-        for name, rows, cols in L.families:
-            if cols is None:
-                continue
-            k = rows.stop - rows.start
-            self.G[rows.start + np.arange(k), cols.start + np.arange(k)] = -1.0
-            self.slack_weights[cols.start - L.n : cols.stop - L.n] = slack_weights[name]
-        sd = np.arange(L.n, nx)
-        self.P[sd, sd] = 2.0 * self.slack_weights
-        self.problem = qpsolvers.Problem(
-            self.P, self.q, self.G, self.h, None, None, self.lb, self.ub
-        )
-        self._bind_views()
-
-    def _bind_views(self) -> None:
-        """Views computed once (rebuilt after unpickling, where views become copies)."""
-        L = self.layout
-        n = L.n
-        self.A = self._A
-        self._row_views = {name: (self.G[rows, :n], self.h[rows]) for name, rows, _ in L.families}
         #: the row of each slack column in column order, and the rows without slack
         self.soft_rows = [
             i for _, r, c in L.families if c is not None for i in range(r.start, r.stop)
         ]
         self.hard_rows = [i for _, r, c in L.families if c is None for i in range(r.start, r.stop)]
+        sd = np.arange(n, nx)
+        self.G[self.soft_rows, sd] = -1.0
+        for name, _, cols in L.families:
+            if cols is not None:
+                self.slack_weights[cols.start - n : cols.stop - n] = slack_weights[name]
+        self.P[sd, sd] = 2.0 * self.slack_weights
         self.slack_weight_sum = float(self.slack_weights.sum())
+        self.problem = qpsolvers.Problem(
+            self.P, self.q, self.G, self.h, None, None, self.lb, self.ub
+        )
+        self._row_views = {name: (self.G[rows, :n], self.h[rows]) for name, rows, _ in L.families}
         #: ``(name, (start, stop))`` per family: its slack entries ``x[start:stop]`` (None: hard)
         self.slack_spans = tuple(
             (name, None if cols is None else (cols.start, cols.stop))
             for name, _rows, cols in L.families
         )
         self.slack_names = tuple(name for name, _ in self.slack_spans)
-        self.bounds_written = False
 
     def __getstate__(self) -> dict[str, Any]:
-        state = {
-            k: v
-            for k, v in self.__dict__.items()
-            if k in ("layout", "_slack_weight_map", "P", "q", "_A", "_b", "lb", "ub")
-        }
-        return state
+        return {k: getattr(self, k) for k in ("layout", "_slack_weight_map", *_PICKLED)}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         QPAssembler.__init__(self, state["layout"], state["_slack_weight_map"])
-        for k in ("P", "q", "_A", "_b", "lb", "ub"):
+        for k in _PICKLED:
             getattr(self, k)[...] = state[k]
 
     def rows(self, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -207,7 +175,6 @@ class QPAssembler:
         self.ub[:n] = ub
         np.negative(self.lb, out=self._b[m : m + L.nx])
         self._b[m + L.nx :] = self.ub
-        self.bounds_written = True
 
     def snapshot(self) -> qpsolvers.Problem:
         """A deep copy of the current problem (safe to keep across steps)."""
