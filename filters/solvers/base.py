@@ -74,8 +74,8 @@ class ShapedBackend:
     solve returns ``(None, "not_found")``, the filter's word for it.
 
     ``warm_start`` (default off: every answer depends on that step's data only, so runs are
-    reproducible bit for bit whatever came before, e.g. after unpickling a filter; ``True``:
-    DAQP's previous active set, PIQP's ``update``, ProxQP's previous solution).
+    reproducible bit for bit whatever came before, e.g. after unpickling a filter; ``True``: the
+    solver's own warm start, described in each subclass).
     """
 
     name: ClassVar[str]
