@@ -38,19 +38,15 @@ class DaqpSoftBackend(ShapedBackend):
         self.nz = nz = n - k
         self.slack_rows = slack_rows
         self._model = daqp.Model()
-        self._bupper = np.empty(nz + m)
-        self._blower = np.empty(nz + m)
+        self._bupper, self._blower = np.empty(nz + m), np.empty(nz + m)
         self._blower[nz:] = -DAQP_INF
         self._sense0 = np.zeros(nz + m, dtype=c_int)
         self._soft_idx = nz + slack_rows  # soft rows in DAQP's list (bounds first)
         self._sense0[self._soft_idx] = 8  # DAQP_SOFT, inactive
         self._sense = self._sense0.copy()
         self._rho = np.ones(nz + m)  # bounds and hard rows: unused
-        self._H = np.empty((nz, nz))
-        self._f = np.empty(nz)
-        self._A = np.empty((m, nz))
-        self._As = np.empty((m, nz))  # scaled rows
-        self._s = np.ones(m)
+        self._H, self._f, self._A = np.empty((nz, nz)), np.empty(nz), np.empty((m, nz))
+        self._As, self._s = np.empty((m, nz)), np.ones(m)  # the rows scaled, their norms
         self._ready = False
 
     def _solve(self, P, q, G, h, lb, ub):

@@ -55,11 +55,8 @@ class ProxqpBackend(ShapedBackend):
     def _setup(self, n: int, m: int, slack_rows: np.ndarray) -> None:
         self._dims = (n, 0, m)
         self._qp = self._new_qp()
-        self._l = np.full(m, -PROXQP_INF)
-        self._u = np.empty(m)
-        self._work = np.empty((m, n))
-        self._lb = np.empty(n)
-        self._ub = np.empty(n)
+        self._l, self._u, self._work = np.full(m, -PROXQP_INF), np.empty(m), np.empty((m, n))
+        self._lb, self._ub = np.empty(n), np.empty(n)
         self._ready = False
 
     def _solve(self, P, q, G, h, lb, ub):
