@@ -1,4 +1,5 @@
-"""The plain state record the filter core reads (docs/ARCHITECTURE.md, "The state record").
+"""The plain state record the filter core reads (docs/ARCHITECTURE.md, "The state record", gives
+each field's meaning).
 
 The core only reads attributes (duck typing): ``env.unwrapped.robot_state()`` is passed as is.
 :class:`RobotState` is the same record for integrators (a real arm, a test), with the same field
@@ -16,66 +17,34 @@ __all__ = ["RobotState"]
 
 @dataclass
 class RobotState:
-    """State of the robot and its surroundings at control step k.
+    """State of the robot and its surroundings at control step k (n joints, k obstacle points,
+    c link capsules, m capsules of the person). The optional fields are read only with the rows
+    that need them: the table fields with ``FilterConfig.table_margin``, the capsules with
+    ``FilterConfig.human_D_min`` and a person (``human_capsules`` not None nor empty),
+    ``human_regions`` with PFL rows."""
 
-    Attributes:
-        t: simulation (or wall) time [s].
-        dt: control period [s].
-        q: joint positions (n,) [rad].
-        qd: measured joint velocities (n,) [rad/s].
-        p: control point (TCP) position (3,) [m].
-        J: Jacobian of the control point (6, n) [m/rad; rad/rad], rows [linear xyz; angular xyz].
-        points: robot points for the obstacle CBF (k, 3) [m]; row 0 is the TCP.
-        point_jacobians: translational Jacobians of those points (k, 3, n) [m/rad].
-        point_radii: radius of the geometry around each point (k,) [m] (0 for the TCP).
-        obstacle_pos: obstacle centre (3,) [m].
-        obstacle_vel: obstacle velocity (3,) [m/s], exact.
-        obstacle_radius: obstacle sphere radius [m].
-        goal_pos: goal of the control point (3,) [m].
-        wrench: F/T reading [force; torque] (6,) [N; N m] exerted by the environment on the tool,
-            world frame; NaN entries mark a dropped-out sample.
-        table_height: z of a horizontal surface under the robot (a table top) [m].
-        table_points: the lowest surface point of each robot link (c, 3) [m], or None; read only
-            with a table barrier (``FilterConfig.table_margin``).
-        table_point_jacobians: their Jacobians ``d(table_points)/dq`` (c, 3, n) [m/rad], or None.
-        robot_capsules: the robot's link capsules as segments, their end points (c, 2, 3) [m],
-            or None; read only with a person (``human_capsules`` not empty) and human rows
-            (``FilterConfig.human_D_min``).
-        robot_capsule_jacobians: the end points' translational Jacobians (c, 2, 3, n) [m/rad]
-            (each end fixed to its link), or None.
-        robot_capsule_radii: the capsules' radii (c,) [m], or None.
-        human_capsules: the person's capsules, their segments' end points (m, 2, 3) [m], or
-            None (no person; so is m = 0).
-        human_radii: their radii (m,) [m], or None.
-        human_capsule_vel: the end points' exact velocities (m, 2, 3) [m/s], or None.
-        human_regions: each capsule's body region (m,) (str, a key of
-            :data:`filters.iso15066.REGION_AREAS`), or None; read only with PFL rows.
-        human_guiding: (m,) bool, True for the capsules that touch the tool on purpose (the
-            guiding hand and forearm), or None (none guides).
-    """
-
-    t: float
-    dt: float
-    q: np.ndarray
-    qd: np.ndarray
-    p: np.ndarray
-    J: np.ndarray
-    points: np.ndarray
-    point_jacobians: np.ndarray
-    point_radii: np.ndarray
-    obstacle_pos: np.ndarray
-    obstacle_vel: np.ndarray
-    obstacle_radius: float
-    goal_pos: np.ndarray
-    wrench: np.ndarray
-    table_height: float = 0.0
-    table_points: np.ndarray | None = None
-    table_point_jacobians: np.ndarray | None = None
-    robot_capsules: np.ndarray | None = None
-    robot_capsule_jacobians: np.ndarray | None = None
-    robot_capsule_radii: np.ndarray | None = None
-    human_capsules: np.ndarray | None = None
-    human_radii: np.ndarray | None = None
-    human_capsule_vel: np.ndarray | None = None
-    human_regions: np.ndarray | None = None
-    human_guiding: np.ndarray | None = None
+    t: float  # simulation (or wall) time [s]
+    dt: float  # control period [s]
+    q: np.ndarray  # (n,) joint positions [rad]
+    qd: np.ndarray  # (n,) measured joint velocities [rad/s]
+    p: np.ndarray  # (3,) control point (TCP) [m]
+    J: np.ndarray  # (6, n) its Jacobian, rows [linear; angular] [m/rad; rad/rad]
+    points: np.ndarray  # (k, 3) robot points for the obstacle CBF, row 0 the TCP [m]
+    point_jacobians: np.ndarray  # (k, 3, n) their translational Jacobians [m/rad]
+    point_radii: np.ndarray  # (k,) radius of the geometry around each point (0: TCP) [m]
+    obstacle_pos: np.ndarray  # (3,) obstacle centre [m]
+    obstacle_vel: np.ndarray  # (3,) its exact velocity [m/s]
+    obstacle_radius: float  # [m]
+    goal_pos: np.ndarray  # (3,) goal of the control point [m]
+    wrench: np.ndarray  # (6,) F/T sample on the tool [N; N m], NaN entries: a dropout
+    table_height: float = 0.0  # z of the table top [m]
+    table_points: np.ndarray | None = None  # (c, 3) each link's lowest surface point [m]
+    table_point_jacobians: np.ndarray | None = None  # (c, 3, n) [m/rad]
+    robot_capsules: np.ndarray | None = None  # (c, 2, 3) segment end points [m]
+    robot_capsule_jacobians: np.ndarray | None = None  # (c, 2, 3, n) [m/rad]
+    robot_capsule_radii: np.ndarray | None = None  # (c,) [m]
+    human_capsules: np.ndarray | None = None  # (m, 2, 3) segment end points [m]
+    human_radii: np.ndarray | None = None  # (m,) [m]
+    human_capsule_vel: np.ndarray | None = None  # (m, 2, 3) end points' velocities [m/s]
+    human_regions: np.ndarray | None = None  # (m,) str, keys of filters.iso15066.REGION_AREAS
+    human_guiding: np.ndarray | None = None  # (m,) bool: touches the tool on purpose (None: none)
