@@ -32,7 +32,6 @@ import qpsolvers
 from . import _kernels as K
 from .admittance import VariableAdmittance
 from .barriers import (
-    HUMAN_FIELDS,
     HUMAN_PARAMS,
     GoalBarrier,
     HumanBarrier,
@@ -579,26 +578,18 @@ class SafetyFilter:
 
     def _check_state(self, state) -> str | None:
         """Shapes and dt (raises); returns the first non-finite field name, or None."""
-        n = self.n
-        J, points = state.J, state.points
-        k = points.shape[0] if getattr(points, "ndim", 0) == 2 else -1
+        points = state.points
         shapes = {
-            "q": (n,), "J": (6, n), "p": (3,), "points": (k, 3), "point_jacobians": (k, 3, n),
-            "point_radii": (k,), "obstacle_pos": (3,), "obstacle_vel": (3,), "wrench": (6,),
+            "q": "(n,)", "J": "(6, n)", "p": "(3,)", "points": "(k, 3)",
+            "point_jacobians": "(k, 3, n)", "point_radii": "(k,)", "obstacle_pos": "(3,)",
+            "obstacle_vel": "(3,)", "wrench": "(6,)",
         }  # fmt: skip
-        if k < 1 or any(np.shape(getattr(state, f)) != s for f, s in shapes.items()):
-            raise FilterInputError(
-                "state record has wrong shapes: expected q (n,), J (6, n), p (3,), points (k, 3) "
-                "with k >= 1, point_jacobians (k, 3, n), point_radii (k,), obstacle_pos (3,), "
-                f"obstacle_vel (3,), wrench (6,) with n = {n}; got q {np.shape(state.q)}, "
-                f"J {np.shape(J)}, points {np.shape(points)}, point_jacobians "
-                f"{np.shape(state.point_jacobians)}, wrench {np.shape(state.wrench)}"
-            )
+        k = points.shape[0] if getattr(points, "ndim", 0) == 2 else -1
+        _check_shapes(state, "shapes", shapes, self.n, k=k)
         dt = self.config.dt
         if not abs(float(state.dt) - dt) <= 1e-9 * dt:
             raise FilterInputError(f"state.dt = {state.dt!r} differs from FilterConfig.dt = {dt!r}")
-        fields = _STATE_FIELDS + (("goal_pos",) if self.config.goal_task else ())
-        bad = next((f for f in fields if not np.isfinite(getattr(state, f)).all()), None)
+        bad = _non_finite(state, _STATE_FIELDS + (("goal_pos",) if self.config.goal_task else ()))
         bad = bad or (self._check_table(state) if self._table else None)
         return bad or (self._check_human(state) if self._human else None)
 
@@ -607,47 +598,57 @@ class SafetyFilter:
         name, or None (also without a person)."""
         if self._human_fields(state) is None:
             return None
-        m, n = np.shape(state.human_capsules)[0], self.n
-        c = np.shape(state.robot_capsules)[0] if np.ndim(state.robot_capsules) == 3 else -1
         shapes = {
-            "robot_capsules": (c, 2, 3), "robot_capsule_jacobians": (c, 2, 3, n),
-            "robot_capsule_radii": (c,), "human_capsules": (m, 2, 3),
-            "human_capsule_vel": (m, 2, 3), "human_radii": (m,),
+            "robot_capsules": "(c, 2, 3)", "robot_capsule_jacobians": "(c, 2, 3, n)",
+            "robot_capsule_radii": "(c,)", "human_capsules": "(m, 2, 3)",
+            "human_capsule_vel": "(m, 2, 3)", "human_radii": "(m,)",
         }  # fmt: skip
-        guiding: Any = getattr(state, "human_guiding", None)
-        if (
-            c < 1 or any(np.shape(getattr(state, f)) != v for f, v in shapes.items())
-            or (guiding is not None and np.shape(guiding) != (m,))
-        ):  # fmt: skip
-            got = ", ".join(f"{f} {np.shape(getattr(state, f))}" for f in shapes)
-            raise FilterInputError(
-                f"state record has wrong human shapes: expected robot_capsules (c, 2, 3) with "
-                f"c >= 1, robot_capsule_jacobians (c, 2, 3, {n}), robot_capsule_radii (c,), "
-                f"human_capsules and human_capsule_vel (m, 2, 3), human_radii and human_guiding "
-                f"(m,); got {got}, human_guiding {np.shape(guiding)}"
-            )
-        return next((f for f in shapes if not np.isfinite(getattr(state, f)).all()), None)
+        fields = tuple(shapes)  # human_guiding (bool) is always finite
+        if getattr(state, "human_guiding", None) is not None:
+            shapes["human_guiding"] = "(m,)"
+        c = np.shape(state.robot_capsules)[0] if np.ndim(state.robot_capsules) == 3 else -1
+        _check_shapes(state, "human shapes", shapes, self.n, c=c, m=len(state.human_capsules))
+        return _non_finite(state, fields)
 
     def _check_table(self, state) -> str | None:
         """The record's table fields (raises on a missing or misshapen one); the first
         non-finite field name, or None."""
         tp = getattr(state, "table_points", None)
-        tj = getattr(state, "table_point_jacobians", None)
-        if tp is None or tj is None:
+        if tp is None or getattr(state, "table_point_jacobians", None) is None:
             raise FilterInputError(
                 "the table barrier (FilterConfig.table_margin) needs the record's table_points "
                 "and table_point_jacobians (CollabUR10eEnv.robot_state(table_points=True)); "
                 "got None"
             )
+        shapes = {"table_points": "(c, 3)", "table_point_jacobians": "(c, 3, n)"}
         c = tp.shape[0] if getattr(tp, "ndim", 0) == 2 else -1
-        if c < 1 or tp.shape != (c, 3) or np.shape(tj) != (c, 3, self.n):
-            raise FilterInputError(
-                f"state record has wrong table shapes: expected table_points (c, 3) with c >= 1 "
-                f"and table_point_jacobians (c, 3, {self.n}); got {np.shape(tp)} and "
-                f"{np.shape(tj)}"
-            )
-        fields = ("table_points", "table_point_jacobians", "table_height")
-        return next((f for f in fields if not np.isfinite(getattr(state, f)).all()), None)
+        _check_shapes(state, "table shapes", shapes, self.n, c=c)
+        return _non_finite(state, (*shapes, "table_height"))
+
+
+def _check_shapes(state, what: str, shapes: dict[str, str], n: int, **sizes: int) -> None:
+    """Raise :class:`FilterInputError` naming every field's expected and actual shape unless the
+    ``sizes`` (``k``, ``c``, ``m``) are >= 1 and each field has its shape in ``shapes``
+    (``"(k, 3, n)"``, in those sizes and ``n``)."""
+    dims = {**sizes, "n": n}
+
+    def shape(spec: str) -> tuple[int, ...]:
+        return tuple(dims[d] if d in dims else int(d) for d in spec[1:-1].replace(",", " ").split())
+
+    if min(sizes.values()) < 1 or any(
+        np.shape(getattr(state, f)) != shape(s) for f, s in shapes.items()
+    ):
+        expected = ", ".join(f"{f} {s}" for f, s in shapes.items())
+        got = ", ".join(f"{f} {np.shape(getattr(state, f))}" for f in shapes)
+        raise FilterInputError(
+            f"state record has wrong {what}: expected {expected} with {', '.join(sizes)} >= 1 "
+            f"and n = {n}; got {got}"
+        )
+
+
+def _non_finite(state, fields) -> str | None:
+    """The first of ``fields`` with a non-finite entry in ``state``, or None."""
+    return next((f for f in fields if not np.isfinite(getattr(state, f)).all()), None)
 
 
 class _Barriers(dict):
@@ -667,22 +668,16 @@ class _NeedsConversion(Exception):
 
 def _as_float64(state) -> RobotState:
     """The record with its arrays as float64 C arrays (the kernels' signatures)."""
-
-    def conv(name):
+    g = getattr(state, "human_guiding", None)
+    kw: dict[str, Any] = {
+        "t": float(state.t),
+        "dt": float(state.dt),
+        "obstacle_radius": float(state.obstacle_radius),
+        "table_height": float(getattr(state, "table_height", 0.0)),
+        "human_regions": getattr(state, "human_regions", None),
+        "human_guiding": None if g is None else np.ascontiguousarray(g, dtype=bool),
+    }
+    for name in [f.name for f in dataclasses.fields(RobotState) if f.name not in kw]:
         v = getattr(state, name, None)
-        return None if v is None else np.ascontiguousarray(v, dtype=np.float64)
-
-    return RobotState(
-        t=float(state.t),
-        dt=float(state.dt),
-        **{name: conv(name) for name in (*_STATE_FIELDS, "qd", "goal_pos", "wrench")},
-        obstacle_radius=float(state.obstacle_radius),
-        table_height=float(getattr(state, "table_height", 0.0)),
-        table_points=conv("table_points"),
-        table_point_jacobians=conv("table_point_jacobians"),
-        **{name: conv(name) for name in HUMAN_FIELDS if name != "human_guiding"},
-        human_regions=getattr(state, "human_regions", None),
-        human_guiding=None
-        if (g := getattr(state, "human_guiding", None)) is None
-        else np.ascontiguousarray(g, dtype=bool),
-    )
+        kw[name] = None if v is None else np.ascontiguousarray(v, dtype=np.float64)
+    return RobotState(**kw)
