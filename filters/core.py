@@ -57,14 +57,9 @@ _pc = time.perf_counter
 _min_reduce = np.minimum.reduce
 _NO_X = np.zeros(0)  # finish_step's x when the solver returned none
 _STANDARD = {
-    "obstacle": ObstacleBarrier,
-    "joint_limits": JointLimitBarrier,
-    "goal": GoalBarrier,
-    "table": TableBarrier,
-    "human": HumanBarrier,
-    "ssm": SSMBarrier,
-    "pfl": PFLBarrier,
-}
+    "obstacle": ObstacleBarrier, "joint_limits": JointLimitBarrier, "goal": GoalBarrier,
+    "table": TableBarrier, "human": HumanBarrier, "ssm": SSMBarrier, "pfl": PFLBarrier,
+}  # fmt: skip
 #: finish_step's codes -> the report's qp_status (None: the solver's own status)
 _STATUS = ("solved", None, "non_finite", "residual", None, "suboptimal")
 _STATE_FIELDS: tuple[str, ...] = ("q", "p", "J", "points", "point_jacobians", "point_radii")
@@ -250,10 +245,7 @@ class SafetyFilter:
         """A copy of the last QP built (``qpsolvers.Problem``), safe to keep and re-solve."""
         return None if self._assembler is None else self._assembler.snapshot()
 
-    def evaluate(self, state) -> tuple[dict[str, float], dict[str, bool], float, float]:
-        """``(cbf, violation, cost, obstacle_distance)`` of a state (as in :class:`FilterReport`,
-        ``cbf["tank"] = T - eps`` for the current tank), without solving anything."""
-        return evaluate(self, state)
+    evaluate = evaluate  # filters.evaluation.evaluate(self, state), as a method
 
     def outside_limits(self, q) -> bool | None:
         """Whether a joint is outside ``[q_min, q_max]`` with a joint-limit margin, else None."""
@@ -442,9 +434,9 @@ class SafetyFilter:
 
     def _pack(self, k: int, c: int, h: int = 0) -> _Packed:
         """The assembler for ``k`` obstacle, ``c`` table and ``h`` rows per human family (made
-        again when they change),
-        the kernels' ``ib`` and parameters in ``fp``; with the standard barriers, DAQP and
-        constant bounds, the DAQP backend whose inputs the build kernel writes."""
+        again when they change), the kernels' ``ib`` and parameters in ``fp``; with the standard
+        barriers, DAQP and constant bounds, the DAQP backend whose inputs the build kernel
+        writes."""
         cfg, fp, n, adm, backend = self.config, self._fp, self.n, self.admittance, self._backend
         asm = self._assembler
         if asm is None or asm.layout.obstacle.stop != k or self._packed_rows != (k, c, h):
@@ -489,15 +481,11 @@ class SafetyFilter:
         o_lim = self._offsets[3]
         self._fp[o_lim : o_lim + 3 * n] = np.concatenate([jl.q_min, jl.q_max, jl.scale])
         return {
-            "xi_s": obs.xi_s,
-            "D_min": obs.D_min,
-            "alpha_obstacle": obs.alpha,
-            "alpha_joint_limits": jl.alpha,
-            "xi_p": goal.xi_p,
-            "alpha_goal": goal.alpha,
+            "xi_s": obs.xi_s, "D_min": obs.D_min, "alpha_obstacle": obs.alpha,
+            "alpha_joint_limits": jl.alpha, "xi_p": goal.xi_p, "alpha_goal": goal.alpha,
             "alpha_table": math.nan if table is None else table.alpha,
             "table_margin": math.nan if table is None else table.margin,
-        }
+        }  # fmt: skip
 
     def _human_params(self) -> dict[str, float]:
         """:data:`filters.barriers.HUMAN_PARAMS` of the human barrier (NaN without one)."""
@@ -533,21 +521,14 @@ class SafetyFilter:
         if human is not None and self._human_fields(state) is not None:
             h, d, h_ssm, _ = human.minima(state)
             h_human = human_values(h, d, h_ssm, self.config.ssm, self.config.human_cutoff)
+        cfg = self.config
         return BarrierSummary(
-            float(_min_reduce(values["obstacle"])),
-            float(_min_reduce(values["joint_limits"])),
-            float(h_goal),
-            float(_min_reduce(values["table"])) if "table" in values else None,
+            float(_min_reduce(values["obstacle"])), float(_min_reduce(values["joint_limits"])),
+            float(h_goal), float(_min_reduce(values["table"])) if "table" in values else None,
             ObstacleBarrier(1.0, 0.0).minima(state)[1],  # the distance: geometry
-            T_before,
-            self.config.eps,
-            self.config.D_min,
-            float(state.obstacle_radius),
-            self.outside_limits(state.q),
-            False,
-            *h_human,
-            self.config.human_D_min,
-        )
+            T_before, cfg.eps, cfg.D_min, float(state.obstacle_radius),
+            self.outside_limits(state.q), False, *h_human, cfg.human_D_min,
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ bad input
     def _bad_input(self, state, q_nom, T_before: float, t_start: float) -> np.ndarray:

@@ -74,9 +74,9 @@ def human_minima(f, state) -> tuple[float | None, float | None, float | None]:
 
 
 def evaluate(f, state) -> tuple[dict[str, float], dict[str, bool], float, float]:
-    """``(cbf, violation, cost, obstacle_distance)`` of ``state`` for filter ``f``, with
-    ``cbf["tank"] = T - eps`` for the current tank energy, and ``cbf["table"]`` with a table
-    barrier."""
+    """``(cbf, violation, cost, obstacle_distance)`` of ``state`` for filter ``f`` (as in
+    :class:`~filters.report.FilterReport`, ``cbf["tank"] = T - eps`` for the current tank),
+    without solving anything; :meth:`SafetyFilter.evaluate` is this function."""
     h_obs, dist, h_jl, h_goal = barrier_minima(f, state)
     cfg = f.config
     h_table, T, radius = table_min(f, state), f.tank.energy, state.obstacle_radius
