@@ -97,6 +97,7 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         )
         gym.Wrapper.__init__(self, env)
         base: Any = env.unwrapped
+        self._base = base  # robot_state() without the wrapper chain's lookups
         if not callable(getattr(base, "robot_state", None)) or not hasattr(base, "qd_max"):
             raise TypeError(
                 f"{type(base).__name__} provides no robot_state() and qd_max: "
@@ -144,7 +145,6 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
             )
         self._state: Any = None
         self._n_clipped = 0
-        self._base: Any = env.unwrapped  # robot_state() without the wrapper chain's lookups
         # table rows read the record's table points, which the environment computes on request
         self._table = "table" in self.filter.barriers
 
@@ -190,17 +190,11 @@ class TankCBFSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, reward, terminated, truncated, info
 
     # ------------------------------------------------------------------ helpers
-    @property
-    def tank_energy(self) -> float:
-        """Current tank energy T [J]."""
-        return self.filter.tank_energy
-
     def _validate(self, action) -> tuple[np.ndarray, list[float]]:
         """The action as an array (``np.asarray``: not copied, never written; its products with
-        float64 arrays are float64, as those of a float64 copy would be) and as a list of
-        floats; ``ValueError`` if it is not a finite real array of the action's shape (finite:
-        the sum of the floats is, else the elementwise test decides: only an overflowing sum of
-        finite entries gets there)."""
+        float64 arrays are float64, as a copy's would be) and as a list of floats; ``ValueError``
+        if it is not a finite real array of the action's shape (finite: the sum of the floats
+        is, else the elementwise test decides)."""
         try:
             a = np.asarray(action)
         except Exception as exc:  # noqa: BLE001 - e.g. ragged sequences
