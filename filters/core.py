@@ -45,7 +45,7 @@ from .config import FilterConfig
 from .evaluation import evaluate
 from .exceptions import FilterInputError
 from .qp import QPAssembler, QPLayout
-from .report import BarrierSummary, FilterReport, fallback_summary, human_values
+from .report import BarrierSummary, FilterReport, human_values
 from .solvers import make_backend
 from .solvers.daqp import DaqpBackend
 from .state import RobotState
@@ -64,9 +64,7 @@ _STANDARD = {
 _STATUS = ("solved", None, "non_finite", "residual", None, "suboptimal")
 _STATE_FIELDS: tuple[str, ...] = ("q", "p", "J", "points", "point_jacobians", "point_radii")
 _STATE_FIELDS += ("obstacle_pos", "obstacle_vel")
-#: a human family's rows come in blocks of this many (the layout grows by a block when more pairs
-#: are within the cut-off, and shrinks after _SHRINK_STEPS steps with fewer)
-_ROW_BLOCK, _SHRINK_STEPS = 4, 250
+_ROW_BLOCK, _SHRINK_STEPS = 4, 250  # a human family's rows: see the module's docstring
 _NO_HUMAN = (None, None, None)  # the summary's human values without a person
 
 
@@ -539,13 +537,16 @@ class SafetyFilter:
         self.n_qp_failures += 1
         q_safe = self._q_dot_prev = np.zeros(self.n)
         self.last_solve_time_s = 0.0
-        cfg = self.config
+        cfg, nan = self.config, math.nan
+        unknown = BarrierSummary(  # its values unknown: no violation counted (fallback)
+            nan, nan, nan, nan if self._table else None, nan, T_before, cfg.eps, cfg.D_min, nan,
+            None, True,
+        )  # fmt: skip
         self.last_report = FilterReport(
             q_nom, q_nom.copy(), q_safe, self.admittance.v_a, self.tank.energy, T_before, 0.0,
             {}, f"non_finite_state: {bad}", True, math.inf, math.nan, 1.0,
             float(np.linalg.norm(q_nom)), True, False, self._wrench_last, False,
-            fallback_summary(T_before, cfg.eps, cfg.D_min, self._table), 0.0, 0.0,
-            self.n_qp_failures,
+            unknown, 0.0, 0.0, self.n_qp_failures,
         )  # fmt: skip
         self.last_report.step_time_s = _pc() - t_start
         return q_safe.copy()

@@ -72,19 +72,15 @@ def summary_dicts(s: BarrierSummary) -> tuple[dict[str, float], dict[str, bool],
 
 @dataclass(slots=True)
 class FilterReport:
-    """Everything one :meth:`SafetyFilter.step` did (DESIGN.md section 6 names the wrapper's
-    ``info`` of each field). Barrier values describe the input state.
+    """Everything one :meth:`SafetyFilter.step` did. Barrier values describe the input state.
 
-    ``q_dot_*`` (n,) [rad/s]; ``v_a`` the admittance twist after the anti-wind-up; tank energies
-    [J] after (``tank_energy``) and before the step, ``tank_flow`` the energy credited (before
-    the cap); ``slack`` name -> largest slack; ``qp_status`` ``"solved"`` or the fault
-    (``fallback``: zero velocity sent); ``max_residual`` the answer's largest violation;
-    ``objective`` and its weight ``W``; ``correction_norm`` ``||q_dot_safe - q_dot_nominal||``
-    (``intervened``: above ``intervention_tol``); ``passivity_active``: the row binds;
-    ``wrench`` the sample the tank used, ``wrench_dropout`` / ``wrench_stale`` /
-    ``wrench_overload`` the sensor's faults; ``summary`` the :class:`BarrierSummary` behind
-    ``cbf``, ``violation``, ``cost`` and ``obstacle_distance``; wall-clock times [s]; faults
-    since the reset.
+    The fields that :meth:`to_info` puts in the wrapper's ``info`` (``fallback`` and
+    ``n_qp_failures`` as ``qp_fallback`` and ``qp_failures``) mean what its table says
+    (:class:`~filters.TankCBFSafetyFilter`); the others: ``v_a`` the admittance twist after the
+    anti-wind-up; tank energies [J] after (``tank_energy``) and before the step, ``tank_flow``
+    the energy credited (before the cap); ``max_residual`` the answer's largest violation;
+    ``objective`` and its weight ``W``; ``wrench`` the sample the tank used; ``summary`` the
+    :class:`BarrierSummary` behind ``cbf``, ``violation``, ``cost`` and ``obstacle_distance``.
     """
 
     q_dot_nominal: np.ndarray
@@ -159,11 +155,3 @@ def human_values(h, d, h_ssm, ssm: bool, cutoff: float) -> tuple[float, float, f
     without SSM."""
     inf = math.inf
     return (cutoff if h == inf else h, d, None if not ssm else (cutoff if h_ssm == inf else h_ssm))
-
-
-def fallback_summary(T: float, eps: float, D_min: float, table: bool) -> BarrierSummary:
-    """The summary of a step on a state the filter could not use (its values unknown)."""
-    nan = math.nan
-    return BarrierSummary(
-        nan, nan, nan, nan if table else None, nan, T, eps, D_min, nan, None, True
-    )
