@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from .barriers import GoalBarrier, HumanBarrier, JointLimitBarrier, ObstacleBarrier, TableBarrier
-from .report import BarrierSummary, human_values, summary_dicts
+from .report import human_values, summary_dicts
 
 __all__ = ["barrier_minima", "evaluate", "human_minima"]
 
@@ -81,7 +81,7 @@ def evaluate(f, state) -> tuple[dict[str, float], dict[str, bool], float, float]
     cfg = f.config
     h_table, T, radius = table_min(f, state), f.tank.energy, state.obstacle_radius
     outside = f.outside_limits(state.q)
-    return summary_dicts(BarrierSummary(
+    return summary_dicts((  # a BarrierSummary's fields
         h_obs, h_jl, h_goal, h_table, dist, T, cfg.eps, cfg.D_min, radius, outside, False,
         *human_minima(f, state), cfg.human_D_min,
     ))  # fmt: skip

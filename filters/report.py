@@ -40,32 +40,35 @@ class BarrierSummary(NamedTuple):
     human_D_min: float | None = None
 
 
-def summary_dicts(s: BarrierSummary) -> tuple[dict[str, float], dict[str, bool], float, float]:
-    """``(cbf, violation, cost, obstacle_distance)`` of a summary: with a person,
-    ``cbf["human"]`` (and ``cbf["ssm"]``) and ``violation["human"]``, the surface distance below
-    ``human_D_min``, counted in ``cost``."""
-    cbf = {"obstacle": s.h_obstacle, "joint_limits": s.h_joint_limits, "goal": s.h_goal}
-    cbf["tank"] = s.T - s.eps
-    if s.h_table is not None:
-        cbf["table"] = s.h_table
-    if s.h_human is not None:
-        cbf["human"] = s.h_human
-        if s.h_ssm is not None:
-            cbf["ssm"] = s.h_ssm
-    dist = s.distance
-    if s.fallback:
+def summary_dicts(s: tuple) -> tuple[dict[str, float], dict[str, bool], float, float]:
+    """``(cbf, violation, cost, obstacle_distance)`` of a :class:`BarrierSummary` (or the tuple
+    of its fields): with a person, ``cbf["human"]`` (and ``cbf["ssm"]``) and
+    ``violation["human"]``, the surface distance below ``human_D_min``, counted in ``cost``."""
+    (h_obs, h_jl, h_goal, h_table, dist, T, eps, D_min, obstacle_radius, outside, fallback,
+     h_human, human_distance, h_ssm, human_D_min) = s  # fmt: skip
+    cbf = {"obstacle": h_obs, "joint_limits": h_jl, "goal": h_goal, "tank": T - eps}
+    if h_table is not None:
+        cbf["table"] = h_table
+    if h_human is not None:
+        cbf["human"] = h_human
+        if h_ssm is not None:
+            cbf["ssm"] = h_ssm
+    if fallback:
         return cbf, {}, 0.0, dist
+    v_obstacle = dist < D_min
+    v_collision = dist < float(obstacle_radius)
     # h_i < 0 exactly when q_i is outside the barrier's [q-_i, q+_i] (the limits, no margin)
-    v_joint_limits = s.h_joint_limits < 0.0 if s.outside_limits is None else s.outside_limits
+    v_joint_limits = h_jl < 0.0 if outside is None else outside
+    v_tank = T < eps - 1e-9
     violation = {
-        "obstacle": dist < s.D_min,
-        "collision": dist < float(s.obstacle_radius),
+        "obstacle": v_obstacle,
+        "collision": v_collision,
         "joint_limits": v_joint_limits,
-        "tank": s.T < s.eps - 1e-9,
+        "tank": v_tank,
     }
-    cost = 1.0 if any(violation.values()) else 0.0
-    if s.h_human is not None and s.human_distance is not None and s.human_D_min is not None:
-        violation["human"] = v_human = s.human_distance < s.human_D_min
+    cost = 1.0 if (v_obstacle or v_collision or v_joint_limits or v_tank) else 0.0
+    if h_human is not None and human_distance is not None and human_D_min is not None:
+        violation["human"] = v_human = human_distance < human_D_min
         cost = 1.0 if v_human else cost
     return cbf, violation, cost, dist
 
