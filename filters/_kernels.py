@@ -46,11 +46,10 @@ from .tank import passivity_row, power_coefficients, tank_step
 __all__ = ["kernels", "pack_layout", "fp_offsets", "FP_PARAMS"]
 
 # fmt: off
-# build_step's codes: OK, or q_dot_nominal / the record malformed or not finite (Python decides)
-OK, BAD_NOMINAL, BAD_STATE = 0, 1, 2
-# ... or more human pairs within the cut-off than the layout has rows for (fp[O_N_PAIRS]: how
-# many; nothing but the rows written: pack again and build again)
-NEED_ROWS = 3
+# build_step's codes: OK; q_dot_nominal / the record malformed or not finite (Python decides);
+# more human pairs within the cut-off than the layout has rows for (fp[O_N_PAIRS]: how many;
+# nothing but the rows written: pack again and build again)
+OK, BAD_NOMINAL, BAD_STATE, NEED_ROWS = range(4)
 # finish_step's codes: no x; x not finite or misshapen; a row violated by more than residual_tol;
 # x fine but the solver did not say solved (its status); worse than stopping
 SOLVED, NO_ANSWER, NON_FINITE, RESIDUAL, SOLVER_STATUS, SUBOPTIMAL = range(6)
@@ -159,37 +158,6 @@ def pack_layout(asm, n_table: int, std_rows: bool, daqp=None) -> np.ndarray:
 # before the solve
 # --------------------------------------------------------------------------------------------
 @jit(inline="always")
-def _check_inputs(
-    dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos, wrench, fp, n
-):
-    """``SafetyFilter``'s checks of ``q_dot_nominal`` and the record (shapes, ``dt``, finite
-    entries) for ``n`` joints, detect only: :data:`OK` or the code."""
-    if q_nom.shape[0] != n:
-        return BAD_NOMINAL
-    s = 0.0
-    for i in range(n):
-        s += q_nom[i]
-    if not math.isfinite(s):
-        return BAD_NOMINAL
-    k = points.shape[0]
-    if (
-        q.shape[0] != n or J.shape[0] != 6 or J.shape[1] != n or p.shape[0] != 3 or k < 1
-        or points.shape[1] != 3 or pj.shape[0] != k or pj.shape[1] != 3 or pj.shape[2] != n
-        or radii.shape[0] != k or obs_pos.shape[0] != 3 or obs_vel.shape[0] != 3
-        or wrench.shape[0] != 6 or goal_pos.shape[0] != 3
-    ):  # fmt: skip
-        return BAD_STATE
-    dt = fp[P_DT]
-    if not abs(dt_state - dt) <= 1e-9 * dt:
-        return BAD_STATE
-    total = _total(q) + _total(p) + _total(obs_pos) + _total(obs_vel) + _total(J.ravel())
-    total += _total(points.ravel()) + _total(pj.ravel()) + _total(radii)
-    if fp[P_GOAL_TASK] != 0.0:
-        total += _total(goal_pos)
-    return OK if math.isfinite(total) else BAD_STATE
-
-
-@jit(inline="always")
 def _total(v):
     """The sum of a 1-D array (NaN or inf anywhere: not finite)."""
     s = 0.0
@@ -199,39 +167,71 @@ def _total(v):
 
 
 @jit(inline="always")
-def _check_table(tp, tj, th, c, n):
-    """The table fields for ``c`` table rows (shapes, finite entries): :data:`OK` or
-    :data:`BAD_STATE`."""
-    if tp.shape[0] != c or tp.shape[1] != 3 or tj.shape[0] != c or tj.shape[1] != 3:
+def _dot(u, v):
+    """``u . v`` over ``u``'s entries, summed in index order."""
+    s = 0.0
+    for i in range(u.shape[0]):
+        s += u[i] * v[i]
+    return s
+
+
+@jit(inline="always")
+def _clip(v, lo, hi):
+    """``v`` clipped to ``[lo, hi]`` (NaN: ``lo``)."""
+    v = v if v >= lo else lo
+    return v if v <= hi else hi
+
+
+@jit(inline="always")
+def _check_inputs(
+    dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos, wrench, tp, tj, th,
+    fp, ib,
+):  # fmt: skip
+    """``SafetyFilter``'s checks of ``q_dot_nominal`` and the record (shapes, ``dt``, finite
+    entries; the table fields with table rows), detect only: :data:`OK` or the code."""
+    n, k, c = ib[IB_N], points.shape[0], ib[IB_NTAB]
+    if q_nom.shape[0] != n or not math.isfinite(_total(q_nom)):
+        return BAD_NOMINAL
+    if (
+        q.shape[0] != n or J.shape != (6, n) or p.shape[0] != 3 or k < 1 or points.shape[1] != 3
+        or pj.shape != (k, 3, n) or radii.shape[0] != k or obs_pos.shape[0] != 3
+        or obs_vel.shape[0] != 3 or wrench.shape[0] != 6 or goal_pos.shape[0] != 3
+    ):  # fmt: skip
         return BAD_STATE
-    if tj.shape[2] != n or not math.isfinite(th + _total(tp.ravel()) + _total(tj.ravel())):
+    dt = fp[P_DT]
+    if not abs(dt_state - dt) <= 1e-9 * dt:
+        return BAD_STATE
+    total = _total(q) + _total(p) + _total(obs_pos) + _total(obs_vel) + _total(J.ravel())
+    total += _total(points.ravel()) + _total(pj.ravel()) + _total(radii)
+    if fp[P_GOAL_TASK] != 0.0:
+        total += _total(goal_pos)
+    if not math.isfinite(total):
+        return BAD_STATE
+    if c > 0 and (
+        tp.shape != (c, 3) or tj.shape != (c, 3, n)
+        or not math.isfinite(th + _total(tp.ravel()) + _total(tj.ravel()))
+    ):  # fmt: skip
         return BAD_STATE
     return OK
 
 
 @jit(inline="always")
-def _check_human(rc, rj, rr, hc, hvel, hr, hg, v_max, n):
-    """The human fields (shapes, finite entries): :data:`OK` or :data:`BAD_STATE`."""
-    c, m = rc.shape[0], hc.shape[0]
-    if m == 0:
-        return OK
-    if (
-        c < 1 or rc.shape[1] != 2 or rc.shape[2] != 3 or rj.shape[0] != c or rj.shape[1] != 2
-        or rj.shape[2] != 3 or rj.shape[3] != n or rr.shape[0] != c or hc.shape[1] != 2
-        or hc.shape[2] != 3 or hvel.shape[0] != m or hvel.shape[1] != 2 or hvel.shape[2] != 3
-        or hr.shape[0] != m or hg.shape[0] != m or v_max.shape[0] != m
-    ):  # fmt: skip
-        return BAD_STATE
-    total = _total(rc.ravel()) + _total(rj.ravel()) + _total(rr) + _total(hc.ravel())
-    total += _total(hvel.ravel()) + _total(hr) + _total(v_max)
-    return OK if math.isfinite(total) else BAD_STATE
-
-
-@jit(inline="always")
 def _human_pass(rc, rj, rr, hc, hvel, hr, hg, v_max, flat, fp, ib):
-    """The human families' rows (:func:`filters.barriers.human_rows`; written with the standard
-    rows only, else counted) and their values in ``fp``: :data:`OK`, or :data:`NEED_ROWS` when
-    more pairs are within the cut-off than the layout's ``IB_HCAP`` rows."""
+    """The human fields checked (shapes, finite entries; none without a person), then their
+    rows (:func:`filters.barriers.human_rows`; written with the standard rows only, else
+    counted) and values in ``fp``: :data:`OK`, :data:`BAD_STATE` or :data:`NEED_ROWS`."""
+    n, c, m = ib[IB_N], rc.shape[0], hc.shape[0]
+    if m > 0:
+        if (
+            c < 1 or rc.shape[1:] != (2, 3) or rj.shape != (c, 2, 3, n) or rr.shape[0] != c
+            or hc.shape[1:] != (2, 3) or hvel.shape != (m, 2, 3) or hr.shape[0] != m
+            or hg.shape[0] != m or v_max.shape[0] != m
+        ):  # fmt: skip
+            return BAD_STATE
+        total = _total(rc.ravel()) + _total(rj.ravel()) + _total(rr) + _total(hc.ravel())
+        total += _total(hvel.ravel()) + _total(hr) + _total(v_max)
+        if not math.isfinite(total):
+            return BAD_STATE
     m2, nx, cap = ib[IB_M2], ib[IB_NX], ib[IB_HCAP]
     A = flat[ib[IB_A] : ib[IB_A] + m2 * nx].reshape((m2, nx))
     b = flat[ib[IB_B] : ib[IB_B] + m2]
@@ -253,11 +253,8 @@ def wrench_sample(wrench, fp, last, F_adm, F_tank):
     (a dropout); a finite sample equal bit for bit to the last one ``wrench_stale_steps`` times
     in a row is a frozen sensor (stale), treated as a dropout of every entry. Writes
     ``O_DROPOUT``, ``O_STALE``."""
-    s = 0.0
-    for i in range(6):
-        s += wrench[i]  # an overflowing sum counts as non-finite
     dropout = stale = False
-    if math.isfinite(s):
+    if math.isfinite(_total(wrench)):  # an overflowing sum counts as non-finite
         n_stale = fp[P_STALE_STEPS]
         if n_stale > 0.0:
             same = fp[S_SEEN] > 0.0
@@ -292,26 +289,15 @@ def _standard_rows(
     """The rows of the standard barriers (:mod:`filters.barriers`) and their values in ``fp``:
     obstacle rows from 0, joint limits after them, the table rows, the goal row."""
     n, k = ib[IB_N], points.shape[0]
-    h_obs, dist = obstacle_rows(
-        points,
-        pj,
-        radii,
-        obs_pos,
-        obs_vel,
-        fp[P_XI_S],
-        fp[P_D_MIN],
-        fp[P_ALPHA_OBSTACLE],
-        A,
-        b,
-        0,
-        hv,
+    xi_s, D_min, alpha = fp[P_XI_S], fp[P_D_MIN], fp[P_ALPHA_OBSTACLE]
+    fp[O_H_OBSTACLE], fp[O_DISTANCE] = obstacle_rows(
+        points, pj, radii, obs_pos, obs_vel, xi_s, D_min, alpha, A, b, 0, hv
     )
     o_lim = fp_offsets(n)[3]
     lim = fp[o_lim : o_lim + 3 * n].reshape((3, n))
     fp[O_H_JOINT_LIMITS] = joint_limit_rows(
         q, lim[0], lim[1], lim[2], fp[P_ALPHA_JOINT_LIMITS], A, b, k, hv
     )
-    fp[O_H_OBSTACLE], fp[O_DISTANCE] = h_obs, dist
     row = ib[IB_GOAL]
     if row >= 0:
         fp[O_H_GOAL] = goal_rows(p, goal_pos, J, fp[P_XI_P], fp[P_ALPHA_GOAL], A, b, row, hv)
@@ -339,12 +325,9 @@ def build_step(
     """
     n, nx, m2 = ib[IB_N], ib[IB_NX], ib[IB_M2]
     code = _check_inputs(
-        dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos, wrench, fp, n
-    )
-    if code == OK and ib[IB_NTAB] > 0:
-        code = _check_table(tp, tj, th, ib[IB_NTAB], n)
-    if code == OK:
-        code = _check_human(rc, rj, rr, hc, hvel, hr, hg, v_max, n)
+        dt_state, q_nom, q, p, J, points, pj, radii, obs_pos, obs_vel, goal_pos, wrench, tp, tj,
+        th, fp, ib,
+    )  # fmt: skip
     if code == OK:
         code = _human_pass(rc, rj, rr, hc, hvel, hr, hg, v_max, flat, fp, ib)
     if code != OK:
@@ -361,10 +344,7 @@ def build_step(
     for j in range(n):
         q_ref[j] = q_nom[j] + jv[j]
     # the objective: W = min(1 + kappa ||F_e||^2, W_max), P[:n, :n] = 2 W I, q[:n] = -2 W q_ref
-    f2 = 0.0
-    for i in range(6):
-        f2 += F_adm[i] * F_adm[i]
-    W_raw = 1.0 + fp[P_KAPPA] * f2
+    W_raw = 1.0 + fp[P_KAPPA] * _dot(F_adm, F_adm)
     W = fp[P_W_MAX] if fp[P_W_MAX] < W_raw else W_raw
     P = flat[ib[IB_P] : ib[IB_P] + nx * nx].reshape((nx, nx))
     qv = flat[ib[IB_Q] : ib[IB_Q] + nx]
@@ -385,7 +365,7 @@ def build_step(
         passivity_row(a, nrm, fp[S_T] - fp[P_EPS], A, b, ib[IB_PAS])
     fp[O_W], fp[O_W_RAW], fp[O_REPULSION] = W, W_raw, 1.0 if rep else 0.0
     if ib[IB_DG] >= 0:
-        _daqp_packed(flat, fp, ib, dflat)
+        _daqp_packed(P, A, b, flat, fp, ib, dflat)
     return OK
 
 
@@ -421,20 +401,17 @@ def build_step_human(
 
 
 @jit(inline="always")
-def _daqp_packed(flat, fp, ib, dflat):
-    """:func:`_daqp_inputs` of the QP in ``flat`` into DAQP's buffer ``dflat``, its flags in
-    ``fp[O_DAQP_FLAGS]`` (``DaqpBackend.solve_prepared`` then solves)."""
-    n, m2 = ib[IB_NX], ib[IB_M2]
-    m = m2 - 2 * n
-    P = flat[ib[IB_P] : ib[IB_P] + n * n].reshape((n, n))
-    G = flat[ib[IB_A] : ib[IB_A] + m * n].reshape((m, n))
-    h = flat[ib[IB_B] : ib[IB_B] + m]
+def _daqp_packed(P, A, b, flat, fp, ib, dflat):
+    """:func:`_daqp_inputs` of the QP (``P``; ``A, b``: the rows ``G x <= h``, then the bounds')
+    into DAQP's buffer ``dflat``, its flags in ``fp[O_DAQP_FLAGS]`` (``DaqpBackend.solve_prepared``
+    then solves)."""
+    n, m = ib[IB_NX], ib[IB_M2] - 2 * ib[IB_NX]
     lb, ub = flat[ib[IB_LB] : ib[IB_LB] + n], flat[ib[IB_UB] : ib[IB_UB] + n]
     Gs = dflat[ib[IB_DG] : ib[IB_DG] + m * n].reshape((m, n))
     bu, bl = dflat[ib[IB_DBU] : ib[IB_DBU] + n + m], dflat[ib[IB_DBL] : ib[IB_DBL] + n + m]
     P_last = dflat[ib[IB_DPL] : ib[IB_DPL] + n * n + 1]
     mode = ib[ib[IB_DMODE] : ib[IB_DMODE] + m]
-    fp[O_DAQP_FLAGS] = _daqp_inputs(G, h, lb, ub, mode, Gs, bu, bl, P, P_last)
+    fp[O_DAQP_FLAGS] = _daqp_inputs(A[:m], b[:m], lb, ub, mode, Gs, bu, bl, P, P_last)
 
 
 # --------------------------------------------------------------------------------------------
@@ -494,36 +471,25 @@ def _command(x, a, lb, ub, fp, q_safe, scratch):
     Returns ``(passivity row binding, flow a . q_safe)``."""
     n = q_safe.shape[0]
     for i in range(n):
-        v = x[i] if x[i] >= lb[i] else lb[i]
-        q_safe[i] = v if v <= ub[i] else ub[i]
-    flow = 0.0
-    for i in range(n):
-        flow += a[i] * q_safe[i]
+        q_safe[i] = _clip(x[i], lb[i], ub[i])
+    flow = _dot(a, q_safe)
     if fp[P_USE_TANK] == 0.0:
         return False, flow
     # rhs >= 0: T can sit a rounding error below eps after a step that drained the tank, and a
     # negative rhs would make the scaling below push q_safe up past the bounds
     rhs = max(fp[S_T] - fp[P_EPS], 0.0)
-    aa = 0.0
-    for i in range(n):
-        aa += a[i] * a[i]
+    aa = _dot(a, a)
     passive = flow <= -rhs + fp[P_RESIDUAL_TOL] and aa != 0.0
     if not flow < -rhs:
         return passive, flow
     c = ((-rhs - flow) + 1e-15) / aa
-    flow1 = 0.0
     for i in range(n):
-        v = q_safe[i] + c * a[i]
-        v = v if v >= lb[i] else lb[i]
-        scratch[i] = v if v <= ub[i] else ub[i]
-        flow1 += a[i] * scratch[i]
+        scratch[i] = _clip(q_safe[i] + c * a[i], lb[i], ub[i])
+    flow1 = _dot(a, scratch)
     f = rhs / -flow
     for i in range(n):
         q_safe[i] = scratch[i] if flow1 >= -rhs else q_safe[i] * f
-    new_flow = 0.0
-    for i in range(n):
-        new_flow += a[i] * q_safe[i]
-    return passive, new_flow
+    return passive, _dot(a, q_safe)
 
 
 def finish_step(x, found, flat, fp, ib, q_ref, q_nom, J, v_new, q_safe):
@@ -543,11 +509,10 @@ def finish_step(x, found, flat, fp, ib, q_ref, q_nom, J, v_new, q_safe):
     code, viol = _check_answer(x, A, b, r, fp[P_RESIDUAL_TOL])
     if code == SOLVED and not found:
         code = SOLVER_STATUS
-    f_x = math.nan
+    f_x, passive, flow = math.nan, False, 0.0
     if code == SOLVED:
         f_x, worse = _objective(x, q_ref, b, rows[:ns], rows[ns:], sw, fp[O_W], fp)
         code = SUBOPTIMAL if worse else SOLVED
-    passive, flow = False, 0.0
     if code == SOLVED:
         passive, flow = _command(x, a, lb, ub, fp, q_safe, r)
     else:
