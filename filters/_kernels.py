@@ -561,23 +561,27 @@ def human_minima(rc, rj, rr, hc, hvel, hr, hg, v_max, prm):
     return float(count), h_min, dist, h_ssm
 
 
+# --------------------------------------------------------------------------------------------
+# the solvers' inputs (filters.solvers.daqp, filters.solvers.piqp)
+# --------------------------------------------------------------------------------------------
 @jit(inline="always")
 def _daqp_inputs(G, h, lb, ub, mode, Gs, bu, bl, P, P_last):
-    """``DaqpBackend.solve``'s data for DAQP: ``bu = [min(ub, 1e30); h']``, ``bl = [max(lb,
+    """``DaqpBackend``'s data for DAQP: ``bu = [min(ub, 1e30); h']``, ``bl = [max(lb,
     -1e30); -1e30]``, rows scaled by their norm where ``mode[i]`` is 1 (always) or 2 (if the norm
     is outside [1e-3, 1e3]), every ``h'`` capped at 1e30. Returns the flags :data:`DAQP_SCALED`
-    (pass ``Gs``), :data:`DAQP_NEW_H` (``P`` differs bit for bit from ``P_last``, then copied
-    there, or is not diagonal), :data:`DAQP_NEW_BL` (an entry of ``bl`` changed)."""
-    n = G.shape[1]
+    (pass ``Gs``), :data:`DAQP_NEW_H` (pass ``P``: :func:`_daqp_hessian`) and
+    :data:`DAQP_NEW_BL` (an entry of ``bl`` changed)."""
+    m, n = G.shape
     bits = bl.view(np.int64)  # compared bit for bit: 0.0 and -0.0 differ, a NaN is itself
     flags = 0
-    for j in range(n):
-        bu[j] = ub[j] if ub[j] <= 1e30 else 1e30
+    for j in range(n + m):
         old = bits[j]
-        bl[j] = lb[j] if lb[j] >= -1e30 else -1e30
+        bl[j] = lb[j] if j < n and lb[j] >= -1e30 else -1e30
         if bits[j] != old:
             flags |= DAQP_NEW_BL
-    return flags | _daqp_hessian(P, P_last, n) | _daqp_rows(G, h, mode, Gs, bu, bl, bits)
+    for j in range(n):
+        bu[j] = ub[j] if ub[j] <= 1e30 else 1e30
+    return flags | _daqp_hessian(P, P_last, n) | _daqp_rows(G, h, mode, Gs, bu)
 
 
 @jit(inline="always")
@@ -593,8 +597,7 @@ def _daqp_hessian(P, P_last, n):
         diff |= new_bits[i] ^ last_bits[i]
     if diff == 0:  # the same P: DAQP's factor is passed anyway if it is not diagonal
         return 0 if P_last[n * n] == 1.0 else DAQP_NEW_H
-    for i in range(n * n):
-        last_bits[i] = new_bits[i]
+    last_bits[: n * n] = new_bits
     diagonal = 1.0
     for i in range(n):
         for j in range(n):
@@ -605,9 +608,9 @@ def _daqp_hessian(P, P_last, n):
 
 
 @jit(inline="always")
-def _daqp_rows(G, h, mode, Gs, bu, bl, bits):
-    """The rows' part of :func:`_daqp_inputs`: ``bu[n:]``, ``bl[n:]`` and the scaled rows;
-    returns :data:`DAQP_SCALED` (a row was scaled) and :data:`DAQP_NEW_BL` flags."""
+def _daqp_rows(G, h, mode, Gs, bu):
+    """The rows' part of :func:`_daqp_inputs`: ``bu[n:]`` and the scaled rows (flags
+    :data:`DAQP_SCALED`)."""
     m, n = G.shape
     flags = 0
     for i in range(m):
@@ -632,25 +635,15 @@ def _daqp_rows(G, h, mode, Gs, bu, bl, bits):
                     Gs[i, j] = G[i, j] * inv
                 hi = (hi if hi <= 1e30 else 1e30) / s
         bu[n + i] = hi if hi <= 1e30 else 1e30
-        old = bits[n + i]
-        bl[n + i] = -1e30
-        if bits[n + i] != old:
-            flags |= DAQP_NEW_BL
     return flags
 
 
 @jit
 def _piqp_reduce(P, q, G, h, lb, ub, slack_col, Pr, qr, Gr, hr, lbr, ubr, cols, rows):
-    """The QP without the rows the bounds imply, for ``PiqpBackend.solve``: returns ``(nr, mr)``.
-
-    A row ``G_i x <= h_i`` is implied when ``max over the box of G_i x <= h_i`` (the maximum
-    ``sum_j max(G_ij lb_j, G_ij ub_j)`` over the columns other than its own slack
-    ``slack_col[i]``, -1 for none); it is dropped, and its slack column with it when that column
-    is a pure slack (only in row i, in P only on the diagonal, ``q = 0``, ``lb <= 0 <= ub``):
-    the slack is then 0 at the optimum, so the reduced QP has the same solution. ``cols`` (nr,),
-    ``rows`` (mr,) the kept columns and rows; ``Pr`` (nr * nr) and ``Gr`` (mr * nr) column-major,
-    ``qr, lbr, ubr`` (nr,), ``hr`` (mr,). Replaces ``_cap_redundant_rows`` (the kept rows have a
-    bounded right-hand side)."""
+    """``PiqpBackend``'s QP without the rows the bounds imply (:func:`_implied`), each with its
+    slack column if that is a pure slack (:func:`_pure_slack`, -1 in ``slack_col``: none):
+    returns ``(nr, mr)``, the kept columns ``cols`` (nr,) and rows ``rows`` (mr,); ``Pr``
+    (nr * nr) and ``Gr`` (mr * nr) column-major, ``qr, lbr, ubr`` (nr,), ``hr`` (mr,)."""
     m, n = G.shape
     drop_col = np.zeros(n, dtype=np.bool_)
     mr = 0
@@ -670,9 +663,7 @@ def _piqp_reduce(P, q, G, h, lb, ub, slack_col, Pr, qr, Gr, hr, lbr, ubr, cols, 
             nr += 1
     for jj in range(nr):
         j = cols[jj]
-        qr[jj] = q[j]
-        lbr[jj] = lb[j]
-        ubr[jj] = ub[j]
+        qr[jj], lbr[jj], ubr[jj] = q[j], lb[j], ub[j]
         for ii in range(nr):
             Pr[jj * nr + ii] = P[cols[ii], j]
         for ii in range(mr):
@@ -684,7 +675,8 @@ def _piqp_reduce(P, q, G, h, lb, ub, slack_col, Pr, qr, Gr, hr, lbr, ubr, cols, 
 
 @jit
 def _implied(G, h, lb, ub, i, c):
-    """Row ``i`` holds over the whole box (its slack column ``c`` left out)."""
+    """Row ``i`` holds over the whole box: ``sum_j max(G_ij lb_j, G_ij ub_j) <= h_i``, its slack
+    column ``c`` left out."""
     mb = 0.0
     for j in range(G.shape[1]):
         g = G[i, j]
@@ -695,8 +687,8 @@ def _implied(G, h, lb, ub, i, c):
 
 @jit
 def _pure_slack(P, q, G, lb, ub, i, c):
-    """Column ``c`` is a pure slack of row ``i``: only in that row, in ``P`` only on the
-    diagonal, ``q_c = 0``, ``lb_c <= 0 <= ub_c``."""
+    """Column ``c`` is a pure slack of row ``i`` (0 at the optimum once the row is dropped): only
+    in that row, in ``P`` only on the diagonal, ``q_c = 0``, ``lb_c <= 0 <= ub_c``."""
     if not (q[c] == 0.0 and lb[c] <= 0.0 <= ub[c]):
         return False
     for j in range(G.shape[1]):
@@ -713,8 +705,7 @@ def _piqp_expand(xr, nr, cols, G, h, slack_col, x):
     """``x`` (n,) from the reduced solution ``xr``: the kept columns, and each dropped slack
     ``delta_i = max(0, G_i x - h_i)`` (0 up to the solver's tolerance: its row is implied)."""
     m, n = G.shape
-    for j in range(n):
-        x[j] = 0.0
+    x[:n] = 0.0
     for jj in range(nr):
         x[cols[jj]] = xr[jj]
     for i in range(m):
@@ -737,15 +728,11 @@ def _say_if_compiling() -> None:
     install or an edit (the environment says the same of its own kernels)."""
     import os
     import sys
+    from pathlib import Path
 
-    src = __file__
-    cache = os.path.join(os.path.dirname(src), "__pycache__")
-    fresh = os.path.isdir(cache) and any(
-        f.startswith("_kernels.")
-        and f.endswith(".nbi")
-        and os.path.getmtime(os.path.join(cache, f)) >= os.path.getmtime(src)
-        for f in os.listdir(cache)
-    )
+    src = Path(__file__)
+    caches = (src.parent / "__pycache__").glob("_kernels.*")
+    fresh = any(f.suffix == ".nbi" and f.stat().st_mtime >= src.stat().st_mtime for f in caches)
     if not fresh and "NUMBA_CACHE_DIR" not in os.environ:
         print("filters: compiling the filter's kernels, once: ~20 s", file=sys.stderr, flush=True)
 
