@@ -47,8 +47,7 @@ __all__ = ["kernels", "pack_layout", "fp_offsets", "FP_PARAMS"]
 
 # fmt: off
 # build_step's codes: OK; q_dot_nominal / the record malformed or not finite (Python decides);
-# more human pairs within the cut-off than the layout has rows for (fp[O_N_PAIRS]: how many;
-# nothing but the rows written: pack again and build again)
+# more human pairs within the cut-off (fp[O_N_PAIRS]) than the layout has rows for
 OK, BAD_NOMINAL, BAD_STATE, NEED_ROWS = range(4)
 # finish_step's codes: no x; x not finite or misshapen; a row violated by more than residual_tol;
 # x fine but the solver did not say solved (its status); worse than stopping
@@ -249,9 +248,7 @@ def _human_pass(rc, rj, rr, hc, hvel, hr, hg, v_max, flat, fp, ib):
 def wrench_sample(wrench, fp, last, F_adm, F_tank):
     """The F/T sample for the admittance (``F_adm``) and for the tank (``F_tank``), with the
     state of the check in ``fp`` (``S_REPEATS``, ``S_SEEN``) and ``last`` (the last valid
-    sample): non-finite entries are 0 for the admittance and the last valid value for the tank
-    (a dropout); a finite sample equal bit for bit to the last one ``wrench_stale_steps`` times
-    in a row is a frozen sensor (stale), treated as a dropout of every entry. Writes
+    sample): a dropout or a frozen sensor as :mod:`filters.core`'s "Faults" say. Writes
     ``O_DROPOUT``, ``O_STALE``."""
     dropout = stale = False
     if math.isfinite(_total(wrench)):  # an overflowing sum counts as non-finite
