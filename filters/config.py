@@ -4,13 +4,14 @@ raises :class:`~filters.exceptions.FilterConfigError` naming it; vectors are tup
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from .exceptions import FilterConfigError
+from .iso15066 import REGION_AREAS
 from .solvers import available_backends, unknown_options
 
 __all__ = ["UR10E_Q_MAX", "UR10E_Q_MIN", "UR10E_QD_MAX", "FilterConfig"]
@@ -21,8 +22,21 @@ UR10E_QD_MAX: tuple[float, ...] = tuple(math.radians(v) for v in (120, 120, 180,
 UR10E_Q_MAX: tuple[float, ...] = tuple(v * math.pi for v in (2, 2, 1, 2, 2, 2))
 UR10E_Q_MIN: tuple[float, ...] = tuple(-v for v in UR10E_Q_MAX)
 
+
+def _real(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _count(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def _finite(ok: Callable[[float], bool], or_none: bool = False) -> Callable[[Any], bool]:
+    """The test "a finite real number (not a bool) ``v`` with ``ok(v)``" (or None)."""
+    return lambda v: (or_none and v is None) or (_real(v) and math.isfinite(v) and ok(v))
+
+
 # fmt: off
-_VECTOR_FIELDS = ("M", "D", "q_min", "q_max", "qd_max", "qdd_max")
 _POSITIVE = (
     "dt", "xi_s", "xi_l", "xi_p", "alpha_obstacle", "alpha_joint_limits", "alpha_goal",
     "alpha_table", "D_star", "eps", "residual_tol", "W_max", "alpha_human", "human_cutoff",
@@ -37,73 +51,82 @@ _SLACK_WEIGHTS = (
     "slack_weight_table", "slack_weight_human",
 )
 # fmt: on
+_BOOLS = ("goal_task", "use_tank", "anti_windup", "ssm", "pfl")
+#: (fields, test of a field's value, what the error says it must be), checked in this order
+_FIELD_CHECKS: tuple[tuple[tuple[str, ...], Callable[[Any], bool], str], ...] = (
+    (_POSITIVE, _finite(lambda v: v > 0), "must be a finite number > 0"),
+    (_NONNEGATIVE, _finite(lambda v: v >= 0), "must be a finite number >= 0"),
+    (("table_margin",), _finite(lambda v: v >= 0, True), "must be a finite number >= 0"),
+    (("T0", "T_max"), _finite(lambda v: True), "must be a finite number"),
+    (_SLACK_WEIGHTS, lambda v: _real(v) and v > 0, "must be > 0 (math.inf makes the rows hard)"),
+    (("wrench_stale_steps",), _count, "must be an integer >= 0 (0: no stale detection)"),
+    (_BOOLS, lambda v: isinstance(v, bool), "must be a bool"),
+    (
+        ("human_guided_capsules",),
+        lambda v: v is None or _count(v),
+        "must be None (no rows) or an integer >= 0 (0: none exempt)",
+    ),
+    (("human_D_min",), _finite(lambda v: v >= 0, True), "must be a finite number >= 0 or None"),
+    (
+        ("pfl_robot_mass", "pfl_contact_area"),
+        _finite(lambda v: v > 0, True),
+        "must be a finite number > 0 or None",
+    ),
+)
 
 
 def _err(name: str, value: Any, why: str) -> FilterConfigError:
     return FilterConfigError(f"FilterConfig.{name} = {value!r}: {why}")
 
 
-def _number(cfg, name: str, ok, why: str) -> None:
-    """Raise unless ``cfg.<name>`` is a finite real number (not a bool) with ``ok(value)``."""
-    v = getattr(cfg, name)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or not ok(v):
-        raise _err(name, v, why)
-
-
 @dataclass(frozen=True)
 class FilterConfig:
-    """Parameters of :class:`filters.SafetyFilter` (paper defaults, SI units; DESIGN.md
-    section 5 gives each equation).
+    """Parameters of :class:`filters.SafetyFilter` (paper defaults, SI units; each equation in
+    DESIGN.md section 5).
 
     - ``dt`` [s]: the control period; every state record must carry the same ``dt``.
-    - CBFs (rows ``dh/dt + dh/dq q_dot + alpha h >= -delta``): gains ``xi_s``, ``xi_l``, ``xi_p``
-      and ``alpha_*``; ``D_min`` [m] from the obstacle centre to each robot point's surface;
-      ``D_margin`` [m] and ``q_margin`` [rad]: the barriers keep that much more, violations are
-      still counted at ``D_min`` and the limits; ``table_margin`` [m] (None: no table rows):
-      every link's lowest point this far above ``table_height``; ``goal_task``: the goal row
-      (off: the policy supplies the nominal command).
-    - Admittance ``M v_a_dot + D v_a + grad P = F_e``: diagonals ``M``, ``D`` (6,), an optional
-      picklable ``gain_schedule`` ``t -> (M, D)``, the repulsion's ``K_rep`` [N m^3] and
-      ``D_star`` [m], the damped pseudo-inverse's ``dls_threshold`` and ``dls_damping``,
-      ``anti_windup``.
+    - CBFs (rows ``dh/dt + dh/dq q_dot + alpha h >= -delta``): gains ``xi_s``, ``xi_l``, ``xi_p``,
+      ``alpha_*``; ``D_min`` [m] from the obstacle centre to each robot point's surface;
+      ``D_margin`` [m], ``q_margin`` [rad] kept on top by the barriers (violations still counted
+      at ``D_min`` and the limits); ``table_margin`` [m]: every link's lowest point this far
+      above ``table_height`` (None: no table rows); ``goal_task``: the goal row (off: the policy
+      supplies the nominal command).
+    - Admittance ``M v_a_dot + D v_a + grad P = F_e``: diagonals ``M``, ``D`` (6,), optional
+      picklable ``gain_schedule`` ``t -> (M, D)``, repulsion ``K_rep`` [N m^3] within ``D_star``
+      [m], the damped pseudo-inverse's ``dls_threshold``, ``dls_damping``; ``anti_windup``.
     - Tank: ``T0``, ``eps`` (floor), ``T_max`` [J]; ``use_tank=False`` drops the passivity row
       but keeps accounting (T may go below ``eps``: the loss of passivity shown).
     - QP ``min ||q_dot - q_dot_ref||^2_W + sum l delta^2``, ``W = min(1 + kappa ||F_e||^2,
-      W_max)``; ``slack_weight_*`` > 0 (``math.inf``: hard rows); ``q_min``, ``q_max`` [rad],
-      ``qd_max`` [rad/s] (bounds), ``qdd_max`` [rad/s^2] (bounds around the previous command,
-      widened to contain 0).
+      W_max)``; ``slack_weight_*`` > 0 (``math.inf``: hard rows); bounds ``q_min``, ``q_max``
+      [rad], ``qd_max`` [rad/s], ``qdd_max`` [rad/s^2] (around the previous command, widened to
+      contain 0).
     - Solver: ``solver`` (``"daqp"``, ``"piqp"``, ``"proxqp"``, ``"daqp-soft"``,
-      ``"qpsolvers:<name>"`` or a name registered in :data:`filters.solvers.SOLVER_BACKENDS`),
+      ``"qpsolvers:<name>"`` or a name in :data:`filters.solvers.SOLVER_BACKENDS`),
       ``solver_options`` (names checked), ``residual_tol`` (the largest violation accepted,
       whatever the solver says), ``intervention_tol`` [rad/s].
     - ``wrench_stale_steps``: a wrench repeated bit for bit this many steps is a frozen sensor,
       treated as a dropout (0: off, since a noise-free simulated wrench repeats).
-    - The person (rows only when the record has one: ``human_capsules`` not empty;
-      :class:`filters.barriers.HumanBarrier`): ``human_D_min`` [m] (None: no rows with the
-      person) the distance kept between the robot's and the person's capsule surfaces, 0.25 m
-      as the environment's ``safety_distance``; ``human_margin`` [m] kept on top (violations
-      still counted at ``human_D_min``); ``alpha_human`` [1/s]; ``human_cutoff`` [m]: pairs
-      get rows when ``d < max(D, S_j) + human_cutoff`` (``D = human_D_min + human_margin``,
-      ``S_j`` SSM's static part); ``human_guided_capsules``: None (default), the guiding hand
-      and forearm (``human_guiding``: the operator) have no rows, as the environment's cost
-      leaves them out; an integer k: they have no rows with the last k robot capsules of the
-      record only (the tool end: with ``envs.POINT_GEOMS``, 4 is wrist 1, 2, 3 and the tool;
-      0: rows with all of them); ``slack_weight_human`` for the three families below.
-    - ISO/TS 15066 (:mod:`filters.iso15066`), both off by default: ``ssm`` (speed and
-      separation monitoring, :class:`filters.barriers.SSMBarrier`) with ``ssm_T_r`` [s] the
-      reaction time (default 0.1 s: our assumption, the robot's safety system gives the real
-      one), ``ssm_T_s`` [s] the stopping time (default 0.3 s: assumed, of the order of UR's
-      published category-1 stopping times at reduced speed; take the robot's own data),
-      ``ssm_C`` [m] the intrusion distance of ISO 13855 (0: a tracked body model; ``C = 8 (d -
-      14)`` mm for a sensor of detection capability ``d`` <= 40 mm), ``ssm_Z_d``, ``ssm_Z_r``
-      [m] the person's (sensing) and the robot's position uncertainties (0.05 and 0.01 m:
-      assumed); ``pfl`` (power and force limiting, :class:`filters.barriers.PFLBarrier`) with
-      ``pfl_robot_mass`` [kg] the robot's effective mass ``M / 2 + m_L`` (None: the UR10e's,
-      :data:`filters.iso15066.UR10E_EFFECTIVE_MASS`), ``pfl_contact_area`` [m^2] the robot's
-      contact area for Table A.2's pressure limits (None: the force limits only), and
-      ``pfl_speed_limits`` (region -> v_max [m/s], regions of
-      :data:`filters.iso15066.REGION_AREAS`) to replace Annex A's speed of a region by one from
-      a risk assessment (None: all from Annex A).
+    - The person (:class:`filters.barriers.HumanBarrier`, rows only when ``human_capsules`` is
+      not empty): ``human_D_min`` [m] between the robot's and the person's capsule surfaces
+      (None: no rows; 0.25 m, the environment's ``safety_distance``), ``human_margin`` [m] on
+      top (violations counted at ``human_D_min``), ``alpha_human`` [1/s], ``human_cutoff`` [m]
+      (a pair gets rows when ``d < max(D, S_j) + human_cutoff``, ``D = human_D_min +
+      human_margin``, ``S_j`` SSM's static part), ``human_guided_capsules`` (None: the guiding
+      hand and forearm have no rows, as the environment's cost leaves them out; k: none with the
+      last k robot capsules only, 4 with ``envs.POINT_GEOMS`` being wrist 1-3 and the tool; 0:
+      rows with all), ``slack_weight_human`` (also SSM's and PFL's rows).
+    - ISO/TS 15066 (:mod:`filters.iso15066`), both off by default: ``ssm``
+      (:class:`filters.barriers.SSMBarrier`) with the reaction time ``ssm_T_r`` [s] (0.1:
+      assumed, the robot's safety system gives the real one), the stopping time ``ssm_T_s`` [s]
+      (0.3: assumed, of the order of UR's category-1 stopping times at reduced speed), ISO
+      13855's intrusion distance ``ssm_C`` [m] (0: a tracked body model; ``8 (d - 14)`` mm for a
+      sensor of detection capability ``d <= 40`` mm), the person's (sensing) and the robot's
+      position uncertainties ``ssm_Z_d``, ``ssm_Z_r`` [m] (assumed); ``pfl``
+      (:class:`filters.barriers.PFLBarrier`) with the robot's effective mass ``pfl_robot_mass``
+      [kg] (``M / 2 + m_L``; None: :data:`filters.iso15066.UR10E_EFFECTIVE_MASS`), its contact
+      area ``pfl_contact_area`` [m^2] for Table A.2's pressure limits (None: the force limits
+      only), ``pfl_speed_limits`` (region of :data:`filters.iso15066.REGION_AREAS` -> v_max
+      [m/s] from a risk assessment, replacing Annex A's; None: all from Annex A).
     """
 
     dt: float = 0.002
@@ -173,14 +196,24 @@ class FilterConfig:
     # ------------------------------------------------------------------ validation
     def __post_init__(self) -> None:
         self._check_vectors()
-        self._check_scalars()
+        for names, ok, why in _FIELD_CHECKS:
+            for name in names:
+                self._require(ok(getattr(self, name)), name, why)
+        for name in ("ssm", "pfl"):
+            why = "needs the human rows (human_D_min not None)"
+            self._require(not (getattr(self, name) and self.human_D_min is None), name, why)
+        self._check_speed_limits()
         self._check_relations()
         self._check_shapes()
         self._check_schedule()
         self._check_solver()
 
+    def _require(self, ok: bool, name: str, why: str) -> None:
+        if not ok:
+            raise _err(name, getattr(self, name), why)
+
     def _check_vectors(self) -> None:
-        for name in _VECTOR_FIELDS:
+        for name in ("M", "D", "q_min", "q_max", "qd_max", "qdd_max"):
             value = getattr(self, name)
             if value is None and name == "qdd_max":
                 continue
@@ -188,115 +221,55 @@ class FilterConfig:
                 vec = tuple(float(v) for v in np.asarray(value, dtype=float).reshape(-1))
             except (TypeError, ValueError) as exc:
                 raise _err(name, value, "must be a sequence of numbers") from exc
-            if not all(math.isfinite(v) for v in vec):
-                raise _err(name, value, "must be finite")
+            self._require(all(math.isfinite(v) for v in vec), name, "must be finite")
             object.__setattr__(self, name, vec)
         object.__setattr__(self, "solver_options", dict(self.solver_options))
 
-    def _check_scalars(self) -> None:
-        for name in _POSITIVE:
-            _number(self, name, lambda v: v > 0, "must be a finite number > 0")
-        for name in _NONNEGATIVE + (("table_margin",) if self.table_margin is not None else ()):
-            _number(self, name, lambda v: v >= 0, "must be a finite number >= 0")
-        for name in ("T0", "T_max"):
-            _number(self, name, lambda v: True, "must be a finite number")
-        for name in _SLACK_WEIGHTS:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or math.isnan(v) or not v > 0:
-                raise _err(name, v, "must be > 0 (math.inf makes the rows hard)")
-        v = self.wrench_stale_steps
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise _err("wrench_stale_steps", v, "must be an integer >= 0 (0: no stale detection)")
-        for name in ("goal_task", "use_tank", "anti_windup", "ssm", "pfl"):
-            if not isinstance(getattr(self, name), bool):
-                raise _err(name, getattr(self, name), "must be a bool")
-        self._check_human()
-
-    def _check_human(self) -> None:
-        v = self.human_guided_capsules
-        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
-            raise _err(
-                "human_guided_capsules",
-                v,
-                "must be None (no rows) or an integer >= 0 (0: none exempt)",
-            )
-        for name in ("human_D_min", "pfl_robot_mass", "pfl_contact_area"):
-            if getattr(self, name) is not None:
-                ok = (lambda v: v >= 0) if name == "human_D_min" else (lambda v: v > 0)
-                cond = ">= 0" if name == "human_D_min" else "> 0"
-                _number(self, name, ok, f"must be a finite number {cond} or None")
-        if (self.ssm or self.pfl) and self.human_D_min is None:
-            raise _err(
-                "ssm" if self.ssm else "pfl", True, "needs the human rows (human_D_min not None)"
-            )
+    def _check_speed_limits(self) -> None:
         limits = self.pfl_speed_limits
         if limits is None:
             return
-        from .iso15066 import REGION_AREAS
-
-        if not isinstance(limits, Mapping):
-            raise _err("pfl_speed_limits", limits, "must be a mapping region -> v_max [m/s]")
+        why = "must be a mapping region -> v_max [m/s]"
+        self._require(isinstance(limits, Mapping), "pfl_speed_limits", why)
         for region, speed in limits.items():
-            if region not in REGION_AREAS:
-                raise _err(
-                    "pfl_speed_limits", limits,
-                    f"unknown body region {region!r}; known: {tuple(REGION_AREAS)}",
-                )  # fmt: skip
-            if (
-                isinstance(speed, bool)
-                or not isinstance(speed, int | float)
-                or not (math.isfinite(speed) and speed > 0)
-            ):
-                raise _err("pfl_speed_limits", limits, f"v_max of {region!r} must be a number > 0")
+            known = f"unknown body region {region!r}; known: {tuple(REGION_AREAS)}"
+            self._require(region in REGION_AREAS, "pfl_speed_limits", known)
+            ok = _real(speed) and math.isfinite(speed) and speed > 0
+            self._require(ok, "pfl_speed_limits", f"v_max of {region!r} must be a number > 0")
         object.__setattr__(self, "pfl_speed_limits", {k: float(v) for k, v in limits.items()})
 
     def _check_relations(self) -> None:
-        if self.W_max < 1.0:
-            raise _err("W_max", self.W_max, "must be >= 1 (W = 1 in free motion)")
-        if self.T0 < self.eps:
-            raise _err(
-                "T0", self.T0, f"must be >= eps = {self.eps} (the tank starts above its floor)"
-            )
-        if self.T_max < self.T0:
-            raise _err("T_max", self.T_max, f"must be >= T0 = {self.T0}")
-        if self.D_star <= self.D_min + self.D_margin:
-            raise _err(
-                "D_star",
-                self.D_star,
-                f"must be > D_min + D_margin = {self.D_min + self.D_margin} (paper: D* > D_min)",
-            )
+        self._require(self.W_max >= 1.0, "W_max", "must be >= 1 (W = 1 in free motion)")
+        floor = f"must be >= eps = {self.eps} (the tank starts above its floor)"
+        self._require(self.T0 >= self.eps, "T0", floor)
+        self._require(self.T_max >= self.T0, "T_max", f"must be >= T0 = {self.T0}")
+        D = self.D_min + self.D_margin
+        why = f"must be > D_min + D_margin = {D} (paper: D* > D_min)"
+        self._require(self.D_star > D, "D_star", why)
 
     def _check_shapes(self) -> None:
         n = len(self.qd_max)
-        if n == 0:
-            raise _err("qd_max", self.qd_max, "must not be empty")
+        self._require(n > 0, "qd_max", "must not be empty")
         qdd = ("qdd_max",) if self.qdd_max is not None else ()
         for name in ("q_min", "q_max", *qdd):
-            if len(getattr(self, name)) != n:
-                raise _err(name, getattr(self, name), f"must have {n} entries like qd_max")
+            self._require(len(getattr(self, name)) == n, name, f"must have {n} entries like qd_max")
         for name in ("qd_max", *qdd):
-            if not all(v > 0 for v in getattr(self, name)):
-                raise _err(name, getattr(self, name), "entries must be > 0")
+            self._require(all(v > 0 for v in getattr(self, name)), name, "entries must be > 0")
         limits = list(zip(self.q_min, self.q_max, strict=True))
-        if not all(lo < hi for lo, hi in limits):
-            raise _err("q_min", self.q_min, f"must be below q_max = {self.q_max} entrywise")
-        if not all(hi - lo > 2.0 * self.q_margin for lo, hi in limits):
-            raise _err(
-                "q_margin", self.q_margin, "must be below half of every joint's range q_max - q_min"
-            )
+        why = f"must be below q_max = {self.q_max} entrywise"
+        self._require(all(lo < hi for lo, hi in limits), "q_min", why)
+        why = "must be below half of every joint's range q_max - q_min"
+        self._require(all(hi - lo > 2.0 * self.q_margin for lo, hi in limits), "q_margin", why)
         for name in ("M", "D"):
-            if len(getattr(self, name)) != 6:
-                raise _err(name, getattr(self, name), "must have 6 entries (xyz, rotation xyz)")
-        if not all(v > 0 for v in self.M):
-            raise _err("M", self.M, "entries must be > 0")
-        if not all(v >= 0 for v in self.D):
-            raise _err("D", self.D, "entries must be >= 0")
+            why = "must have 6 entries (xyz, rotation xyz)"
+            self._require(len(getattr(self, name)) == 6, name, why)
+        self._require(all(v > 0 for v in self.M), "M", "entries must be > 0")
+        self._require(all(v >= 0 for v in self.D), "D", "entries must be >= 0")
 
     def _check_schedule(self) -> None:
         if self.gain_schedule is None:
             return
-        if not callable(self.gain_schedule):
-            raise _err("gain_schedule", self.gain_schedule, "must be callable t -> (M, D)")
+        self._require(callable(self.gain_schedule), "gain_schedule", "must be callable t -> (M, D)")
         try:
             M0, D0 = self.gain_schedule(0.0)
             M0 = np.asarray(M0, dtype=float)
@@ -305,23 +278,17 @@ class FilterConfig:
             raise _err(
                 "gain_schedule", self.gain_schedule, f"calling it at t = 0 failed: {exc}"
             ) from exc
-        if M0.shape != (6,) or D0.shape != (6,) or not (M0 > 0).all() or not (D0 >= 0).all():
-            raise _err(
-                "gain_schedule",
-                self.gain_schedule,
-                "must return (M, D), two (6,) arrays with M > 0 and D >= 0",
-            )
+        ok = M0.shape == D0.shape == (6,) and bool((M0 > 0).all() and (D0 >= 0).all())
+        why = "must return (M, D), two (6,) arrays with M > 0 and D >= 0"
+        self._require(ok, "gain_schedule", why)
 
     def _check_solver(self) -> None:
-        if not isinstance(self.solver, str) or self.solver not in available_backends():
-            raise _err("solver", self.solver, f"unknown solver; available: {available_backends()}")
+        known = available_backends()
+        why = f"unknown solver; available: {known}"
+        self._require(isinstance(self.solver, str) and self.solver in known, "solver", why)
         bad = unknown_options(self.solver, self.solver_options)
-        if bad:
-            raise _err(
-                "solver_options",
-                self.solver_options,
-                f"unknown option(s) {bad} for solver {self.solver!r}",
-            )
+        why = f"unknown option(s) {bad} for solver {self.solver!r}"
+        self._require(not bad, "solver_options", why)
 
     # ------------------------------------------------------------------ helpers
     @property
