@@ -48,7 +48,7 @@ from .qp import QPAssembler, QPLayout
 from .report import BarrierSummary, FilterReport, human_values
 from .solvers import make_backend
 from .solvers.daqp import DaqpBackend
-from .state import RobotState
+from .state import _as_float64, _NeedsConversion
 from .tank import EnergyTank
 
 __all__ = ["FilterReport", "SafetyFilter"]
@@ -642,24 +642,3 @@ class _Barriers(dict):
     def __setitem__(self, name: str, barrier: Any) -> None:
         super().__setitem__(name, barrier)
         self.version += 1
-
-
-class _NeedsConversion(Exception):
-    """The record's arrays do not match the kernels' signatures (raised before any change)."""
-
-
-def _as_float64(state) -> RobotState:
-    """The record with its arrays as float64 C arrays (the kernels' signatures)."""
-    g = getattr(state, "human_guiding", None)
-    kw: dict[str, Any] = {
-        "t": float(state.t),
-        "dt": float(state.dt),
-        "obstacle_radius": float(state.obstacle_radius),
-        "table_height": float(getattr(state, "table_height", 0.0)),
-        "human_regions": getattr(state, "human_regions", None),
-        "human_guiding": None if g is None else np.ascontiguousarray(g, dtype=bool),
-    }
-    for name in [f.name for f in dataclasses.fields(RobotState) if f.name not in kw]:
-        v = getattr(state, name, None)
-        kw[name] = None if v is None else np.ascontiguousarray(v, dtype=np.float64)
-    return RobotState(**kw)

@@ -7,6 +7,7 @@ import numpy as np
 
 from .barriers import GoalBarrier, HumanBarrier, JointLimitBarrier, ObstacleBarrier, TableBarrier
 from .report import human_values, summary_dicts
+from .state import _NeedsConversion
 
 __all__ = ["barrier_minima", "evaluate", "human_minima"]
 
@@ -55,8 +56,6 @@ def human_minima(f, state) -> tuple[float | None, float | None, float | None]:
     human = f.barriers.get("human")
     if human is None:
         return None, None, None
-    from .core import _NeedsConversion
-
     try:
         hum = f._human_fields(state)
     except _NeedsConversion:  # another type: the barrier object converts

@@ -8,7 +8,9 @@ names, shapes and units. All arrays float64, world frame, SI units.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -48,3 +50,24 @@ class RobotState:
     human_capsule_vel: np.ndarray | None = None  # (m, 2, 3) end points' velocities [m/s]
     human_regions: np.ndarray | None = None  # (m,) str, keys of filters.iso15066.REGION_AREAS
     human_guiding: np.ndarray | None = None  # (m,) bool: touches the tool on purpose (None: none)
+
+
+class _NeedsConversion(Exception):
+    """The record's arrays do not match the kernels' signatures (raised before any change)."""
+
+
+def _as_float64(state) -> RobotState:
+    """The record with its arrays as float64 C arrays (the kernels' signatures)."""
+    g = getattr(state, "human_guiding", None)
+    kw: dict[str, Any] = {
+        "t": float(state.t),
+        "dt": float(state.dt),
+        "obstacle_radius": float(state.obstacle_radius),
+        "table_height": float(getattr(state, "table_height", 0.0)),
+        "human_regions": getattr(state, "human_regions", None),
+        "human_guiding": None if g is None else np.ascontiguousarray(g, dtype=bool),
+    }
+    for name in [f.name for f in dataclasses.fields(RobotState) if f.name not in kw]:
+        v = getattr(state, name, None)
+        kw[name] = None if v is None else np.ascontiguousarray(v, dtype=np.float64)
+    return RobotState(**kw)
