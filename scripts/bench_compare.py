@@ -9,10 +9,11 @@ replays them through each tree's :class:`filters.SafetyFilter` in its own proces
 alternating ``--rounds`` times (one core, ``--reps`` passes per process): the median step of
 each process, the ratio per round, and the largest difference of the commands.
 
-With ``--env``, instead: each tree's ``scripts.benchmark.env_throughput`` (raw and filtered
-``CollabUR10e-v0``, random actions, 5 interleaved blocks of ``--env-steps``) in a process of its
-own, pinned to one core, the trees alternating ``--rounds`` times: the filtered / raw step-time
-ratio of each round, and the medians.
+With ``--env``, instead: each tree's ``scripts.benchmark.env_throughput`` (random actions, 5
+interleaved blocks of ``--env-steps`` of each of its variants: a bare ``mj_step``, the raw and
+the filtered ``CollabUR10e-v0``, PIQP's and four vectorised ones) in a process of its own, pinned
+to one core, the trees alternating ``--rounds`` times: the filtered (DAQP) / raw step-time ratio
+of each round, and the medians.
 """
 
 from __future__ import annotations
